@@ -1,0 +1,92 @@
+"""The `jaxdem` command line: run scenarios and benchmarks (spec SCENARIOS, command line)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from .params import PARAM_UNITS, _DEFAULTS
+
+_SCENARIO_MODULES = {"column": "jaxdem.scenarios.column"}
+
+
+def _param_help() -> str:
+    lines = ["physical parameters (--set NAME=VALUE, SI units; defaults: Flores-Johnson et al. 2016 Tables 1, 3):"]
+    for k, (unit, desc) in PARAM_UNITS.items():
+        lines.append(f"  {k:<16} [{unit}] {desc} (default {_DEFAULTS[k]})")
+    lines.append("  contact_angle_deg [deg] contact angle in degrees (sets contact_angle)")
+    import importlib
+
+    for name, modname in _SCENARIO_MODULES.items():
+        mod = importlib.import_module(modname)
+        lines.append(f"scenario '{name}' parameters (--set NAME=VALUE; small / full defaults):")
+        for k, p in mod.PARAMETERS.items():
+            lines.append(f"  {k:<18} [{p.unit}] {p.help} (small {p.small}, full {p.full})")
+    return "\n".join(lines)
+
+
+def _parse_sets(items) -> dict:
+    out = {}
+    for it in items or []:
+        if "=" not in it:
+            raise ValueError(f"--set expects NAME=VALUE, got {it!r}")
+        k, v = it.split("=", 1)
+        k = k.strip()
+        try:
+            v = float(v) if v.strip().lower() not in ("true", "false") and not v.strip().isidentifier() else v.strip()
+        except ValueError:
+            v = v.strip()
+        if isinstance(v, float) and v.is_integer() and "." not in it.split("=", 1)[1] and "e" not in it.split("=", 1)[1].lower():
+            v = int(v)
+        out[k] = v
+    return out
+
+
+def main(argv=None) -> int:
+    epilog = _param_help()
+    ap = argparse.ArgumentParser(prog="jaxdem", description="Differentiable DEM for dry and wet sand (JAX).",
+                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=epilog)
+    sub = ap.add_subparsers(dest="command", required=True)
+    r = sub.add_parser("run", help="run one scenario and write the output contract",
+                       formatter_class=argparse.RawDescriptionHelpFormatter, epilog=epilog)
+    r.add_argument("scenario", choices=sorted(_SCENARIO_MODULES), help="which experiment")
+    r.add_argument("--scale", choices=["small", "full"], default="small",
+                   help="small: minutes on 2 CPU cores; full: the paper's size")
+    r.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a parameter (repeatable)")
+    r.add_argument("--seed", type=int, default=0, help="random seed of the specimen")
+    r.add_argument("--out", required=True, help="output folder")
+    r.add_argument("--float64", action="store_true", help="run in double precision (default float32)")
+    r.add_argument("--quiet", action="store_true", help="no progress output")
+    b = sub.add_parser("bench", help="time steady stepping of a settled column; prints one JSON line")
+    b.add_argument("--particles", type=int, default=32000, help="number of grains (river sand, 14 mm tube)")
+    b.add_argument("--steps", type=int, default=2000, help="timed steps")
+    b.add_argument("--float64", action="store_true", help="double precision")
+    args = ap.parse_args(argv)
+    try:
+        if getattr(args, "float64", False):
+            from . import enable_float64
+            enable_float64()
+        dtype = "float64" if getattr(args, "float64", False) else "float32"
+        if args.command == "run":
+            import importlib
+
+            mod = importlib.import_module(_SCENARIO_MODULES[args.scenario])
+            fn = getattr(mod, f"run_{args.scenario}")
+            summary = fn(args.out, scale=args.scale, seed=args.seed, dtype=dtype, progress=not args.quiet,
+                         **_parse_sets(args.set))
+            keys = [k for k in summary if k.endswith(("_mm", "_deg", "_MPa", "_s", "_per_s", "_J")) or k in ("particle_count", "packing_fraction", "coordination_number")]
+            print(json.dumps({k: summary[k] for k in keys}, indent=1))
+            print(f"outputs in {args.out}: summary.json, trajectory.h5 (+ .xdmf), PNG figures")
+        elif args.command == "bench":
+            from .bench import bench_main
+
+            print(json.dumps(bench_main(args.particles, args.steps, dtype)))
+    except ValueError as e:
+        print(f"jaxdem: error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,22 @@
+"""Contact laws, each a pure function of arrays (SI units), in the order the force is assembled.
+
+normal -> tangential -> rolling -> capillary; `geometry` and `mixing` feed them; `model` chains them.
+"""
+
+from .capillary import bridge_volume, capillary_force, capillary_radius, immersion_distance, rupture_distance
+from .geometry import ContactGeometry, sphere_point, sphere_sphere
+from .mixing import ContactMix, mix_particle_particle, mix_particle_wall, sphere_inertia, sphere_mass
+from .model import ContactResult, evaluate, history_spec, zero_history
+from .normal import normal_damping_coefficient, normal_force, normal_stiffness, restitution_coefficient
+from .rolling import rolling_radius, rolling_stiffness, rolling_torque
+from .tangential import rotate_to_tangent_plane, tangential_force
+
+__all__ = [
+    "bridge_volume", "capillary_force", "capillary_radius", "immersion_distance", "rupture_distance",
+    "ContactGeometry", "sphere_point", "sphere_sphere",
+    "ContactMix", "mix_particle_particle", "mix_particle_wall", "sphere_inertia", "sphere_mass",
+    "ContactResult", "evaluate", "history_spec", "zero_history",
+    "normal_damping_coefficient", "normal_force", "normal_stiffness", "restitution_coefficient",
+    "rolling_radius", "rolling_stiffness", "rolling_torque",
+    "rotate_to_tangent_plane", "tangential_force",
+]

@@ -1,0 +1,96 @@
+"""The contact model: law slots in a fixed order (normal, tangential, rolling, capillary).
+
+`evaluate` applies the laws to one contact's geometry and mixed properties and returns the force
+and torques on both bodies plus the new per-contact history. The history layout is declared by
+`history_spec` so the neighbour adapter can keep it keyed by pair across rebuilds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+from .geometry import ContactGeometry
+from .mixing import ContactMix
+from .normal import normal_force
+from .rolling import rolling_torque
+from .tangential import tangential_force
+
+__all__ = ["ContactResult", "history_spec", "zero_history", "evaluate"]
+
+
+def history_spec() -> dict[str, tuple[int, ...]]:
+    """Per-contact history fields and their trailing shapes."""
+    return {"tangential": (3,), "rolling": (3,), "sliding": ()}
+
+
+def zero_history(lead_shape, dtype) -> dict[str, jax.Array]:
+    """A zero history for `lead_shape` contacts."""
+    return {k: jnp.zeros(tuple(lead_shape) + s, dtype) for k, s in history_spec().items()}
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class ContactResult:
+    """Result of one contact.
+
+    Attributes:
+      force: Force on body 1 [N], (..., 3); body 2 receives -force.
+      torque1: Torque on body 1 about its centre [N m], (..., 3).
+      torque2: Torque on body 2 about its centre [N m], (..., 3).
+      fn: Clipped normal contact force magnitude [N], (...).
+      history: Updated history (see `history_spec`).
+    """
+
+    force: jax.Array
+    torque1: jax.Array
+    torque2: jax.Array
+    fn: jax.Array
+    history: dict
+
+
+def evaluate(geom: ContactGeometry, mix: ContactMix, history: dict, dt, *, rolling: bool = True,
+             capillary_fn=None, valid=None) -> ContactResult:
+    """Apply the law slots to one contact (broadcasts over leading axes).
+
+    Args:
+      geom: `ContactGeometry`. mix: `ContactMix`. history: dict per `history_spec`.
+      dt: Time step [s]. rolling: static switch for the rolling slot.
+      capillary_fn: None, or a function (geom) -> attractive force magnitude [N] (the capillary
+        slot, which sees the gap and so acts before contact).
+      valid: Optional boolean mask (padding slots get exactly zero force and history).
+    """
+    in_contact = geom.overlap > 0.0
+    if valid is not None:
+        in_contact = in_contact & valid
+    n = geom.normal
+    # Slot 1: normal (eqs. 3, 7, 8), clipped so a contact never pulls.
+    fn = jnp.where(in_contact, normal_force(geom.overlap, geom.overlap_rate, mix.kn, mix.meff, mix.ndamp), 0.0)
+    # Slot 2: tangential spring + dashpot + Coulomb (eqs. 6, 9).
+    ft, xi, sliding = tangential_force(
+        history["tangential"], geom.v_t, n, fn, mix.kt, mix.meff, mix.tdamp,
+        mix.mu_static, mix.mu_dynamic, history["sliding"], dt, in_contact,
+    )
+    # Torque of the tangential force about each centre: lever -arm1 n on body 1, +arm2 n on 2.
+    t1 = -jnp.cross(geom.arm1[..., None] * n, ft)
+    t2 = -jnp.cross(geom.arm2[..., None] * n, ft)
+    new_history = {"tangential": xi, "sliding": sliding, "rolling": history["rolling"]}
+    # Slot 3: rolling resistance (eq. 10 with R_roll).
+    if rolling:
+        mr, theta = rolling_torque(
+            history["rolling"], geom.w_roll, n, fn, mix.kr, mix.inertia_roll, mix.rdamp,
+            mix.fricr, mix.r_roll, dt, in_contact,
+        )
+        t1 = t1 + mr
+        t2 = t2 - mr
+        new_history["rolling"] = theta
+    force = fn[..., None] * n + ft
+    # Slot 4: capillary attraction (eqs. 11-13): pulls body 1 towards body 2.
+    if capillary_fn is not None:
+        fc = capillary_fn(geom)
+        if valid is not None:
+            fc = jnp.where(valid, fc, 0.0)
+        force = force - fc[..., None] * n
+    return ContactResult(force=force, torque1=t1, torque2=t2, fn=fn, history=new_history)

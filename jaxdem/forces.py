@@ -1,0 +1,91 @@
+"""Total force and torque on every particle for one step (pairs, walls, gravity excluded).
+
+Pairs are evaluated once each (half list) and reduced to particles by scatter-add; walls are
+evaluated densely per (particle, wall). Both go through `jaxdem.contact.evaluate`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+
+from .contact import capillary as _cap
+from .contact.geometry import sphere_sphere
+from .contact.mixing import mix_particle_particle, mix_particle_wall, sphere_inertia, sphere_mass
+from .contact.model import evaluate
+from .walls import wall_geometry
+
+__all__ = ["ForceResult", "compute_forces"]
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class ForceResult:
+    """Forces of one step.
+
+    Attributes:
+      force: Contact force on each particle [N], (N, 3).
+      torque: Contact torque on each particle [N m], (N, 3).
+      pair_history, wall_history: Updated per-contact histories.
+      wall_force: Force of the particles on each wall [N], (W, 3).
+      max_overlap_ratio: Largest overlap / smaller radius over all contacts [-].
+      n_contacts: Number of particle-particle contacts with overlap > 0.
+    """
+
+    force: jax.Array
+    torque: jax.Array
+    pair_history: dict
+    wall_history: dict
+    wall_force: jax.Array
+    max_overlap_ratio: jax.Array
+    n_contacts: jax.Array
+
+
+def compute_forces(state, params, config, dt) -> ForceResult:
+    """Contact forces and torques for `state` (traceable; `config` static)."""
+    N = state.n
+    x, v, w, r = state.position, state.velocity, state.angular_velocity, state.radius
+    m = sphere_mass(r, params.density)
+    pl = state.pairs
+    valid = pl.i < N
+    ii = jnp.where(valid, pl.i, 0)
+    jj = jnp.where(valid, pl.j, 0)
+    r1, r2 = r[ii], r[jj]
+    geom = sphere_sphere(x[ii], v[ii], w[ii], r1, x[jj], v[jj], w[jj], r2)
+    mix = mix_particle_particle(r1, m[ii], r2, m[jj], params)
+    cap_fn = None
+    if config.capillary:
+        def cap_fn(g):
+            return _cap.capillary_force(-g.overlap, r1, r2, surface_tension=params.surface_tension,
+                                        contact_angle=params.contact_angle, vol=params.VOL)
+    res = evaluate(geom, mix, state.pair_history, dt, rolling=config.rolling, capillary_fn=cap_fn, valid=valid)
+    force = jax.ops.segment_sum(jnp.concatenate([res.force, -res.force]), jnp.concatenate([ii, jj]), N)
+    torque = jax.ops.segment_sum(jnp.concatenate([res.torque1, res.torque2]), jnp.concatenate([ii, jj]), N)
+    contact = valid & (geom.overlap > 0)
+    ratio = jnp.max(jnp.where(contact, geom.overlap / jnp.minimum(r1, r2), 0.0), initial=0.0)
+    n_contacts = jnp.sum(contact)
+
+    W = sum(state.walls.counts)
+    wall_history = state.wall_history
+    wall_force = jnp.zeros((W, 3), x.dtype)
+    if W:
+        wg, wvalid, _ = wall_geometry(x, v, w, r, state.walls)
+        wvalid = wvalid & state.active[:, None]
+        wmix = mix_particle_wall(r[:, None], m[:, None], params)
+        wres = evaluate(wg, wmix, state.wall_history, dt, rolling=config.rolling, valid=wvalid)
+        force = force + jnp.sum(wres.force, axis=1)
+        torque = torque + jnp.sum(wres.torque1, axis=1)
+        wall_history = wres.history
+        wall_force = -jnp.sum(wres.force, axis=0)
+        wcontact = wvalid & (wg.overlap > 0)
+        ratio = jnp.maximum(ratio, jnp.max(jnp.where(wcontact, wg.overlap / r[:, None], 0.0), initial=0.0))
+    return ForceResult(force=force, torque=torque, pair_history=res.history, wall_history=wall_history,
+                       wall_force=wall_force, max_overlap_ratio=ratio, n_contacts=n_contacts)
+
+
+def particle_mass_inertia(radius, params):
+    """Mass [kg] and moment of inertia [kg m^2] of each particle."""
+    m = sphere_mass(radius, params.density)
+    return m, sphere_inertia(m, radius)

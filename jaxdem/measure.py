@@ -1,0 +1,100 @@
+"""Measurements on particle positions (pure numpy functions, testable on synthetic piles).
+
+Spec PHYSICS section 9: pile height at the centre, the radial surface profile (highest particle
+top per radial bin, all azimuths) and the angle of repose as a flank fit of that profile.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["surface_tops", "pile_height", "radial_profile", "angle_of_repose", "coordination_number",
+           "packing_fraction_cylinder", "column_height"]
+
+
+def surface_tops(position, radius, active=None):
+    """Top of every grain z + r [m] and its radial distance from the z axis [m]."""
+    x = np.asarray(position, float)
+    r = np.asarray(radius, float)
+    keep = np.ones(len(r), bool) if active is None else np.asarray(active, bool)
+    return np.hypot(x[keep, 0], x[keep, 1]), x[keep, 2] + r[keep]
+
+
+def pile_height(position, radius, active=None, centre_radius: float = 1.0e-3, top_k: int = 5) -> float:
+    """Pile height at the centre [m]: mean of the `top_k` highest grain tops within `centre_radius` [m]."""
+    rho, top = surface_tops(position, radius, active)
+    sel = np.sort(top[rho <= centre_radius])[::-1]
+    if sel.size == 0:
+        return 0.0
+    return float(np.mean(sel[: max(1, top_k)]))
+
+
+def radial_profile(position, radius, active=None, bin_width: float = 0.5e-3, r_max: float | None = None):
+    """Highest grain top per radial bin [m]. Returns (bin centres [m], heights [m]; NaN = empty bin)."""
+    rho, top = surface_tops(position, radius, active)
+    if r_max is None:
+        r_max = float(rho.max()) + bin_width if rho.size else bin_width
+    edges = np.arange(0.0, r_max + bin_width, bin_width)
+    idx = np.digitize(rho, edges) - 1
+    h = np.full(len(edges) - 1, np.nan)
+    ok = (idx >= 0) & (idx < len(h))
+    np.fmax.at(h, idx[ok], top[ok])
+    return 0.5 * (edges[1:] + edges[:-1]), h
+
+
+def angle_of_repose(centres, heights, lo: float = 0.2, hi: float = 0.8):
+    """Flank slope of a radial profile [deg] and the window used.
+
+    The flank is the part of the profile between `lo` and `hi` times the top height (excluding
+    the flat top and the toe, spec PHYSICS 9); a least-squares line through those bins gives the
+    slope. Returns (angle [deg], (r_from [m], r_to [m])).
+    """
+    c = np.asarray(centres, float)
+    h = np.asarray(heights, float)
+    ok = np.isfinite(h)
+    c, h = c[ok], h[ok]
+    if c.size < 2:
+        return float("nan"), (float("nan"), float("nan"))
+    top = float(h.max())
+    # The flank starts where the profile last leaves the top band, outward of the peak.
+    peak = int(np.argmax(h))
+    sel = np.zeros_like(h, bool)
+    sel[peak:] = (h[peak:] <= hi * top) & (h[peak:] >= lo * top)
+    if sel.sum() < 2:
+        return float("nan"), (float("nan"), float("nan"))
+    slope, _ = np.polyfit(c[sel], h[sel], 1)
+    return float(math.degrees(math.atan(-slope))), (float(c[sel].min()), float(c[sel].max()))
+
+
+def coordination_number(position, radius, pairs_i, pairs_j, active=None) -> float:
+    """Mean number of touching neighbours per grain (overlap > 0), from a pair list."""
+    x = np.asarray(position, float)
+    r = np.asarray(radius, float)
+    i = np.asarray(pairs_i)
+    j = np.asarray(pairs_j)
+    n = len(r)
+    ok = (i < n) & (j < n)
+    i, j = i[ok], j[ok]
+    touching = np.linalg.norm(x[i] - x[j], axis=1) < r[i] + r[j]
+    counts = np.bincount(np.concatenate([i[touching], j[touching]]), minlength=n)
+    keep = np.ones(n, bool) if active is None else np.asarray(active, bool)
+    return float(counts[keep].mean()) if keep.any() else 0.0
+
+
+def column_height(position, radius, active=None, top_fraction: float = 0.02) -> float:
+    """Height of a column's free surface [m]: mean top of the highest `top_fraction` of grains."""
+    _, top = surface_tops(position, radius, active)
+    k = max(1, int(round(top_fraction * top.size)))
+    return float(np.mean(np.sort(top)[-k:]))
+
+
+def packing_fraction_cylinder(position, radius, cyl_radius: float, z_lo: float, z_hi: float, active=None) -> float:
+    """Solid fraction of grains whose centres lie in a cylinder slab (radius [m], z range [m])."""
+    x = np.asarray(position, float)
+    r = np.asarray(radius, float)
+    keep = np.ones(len(r), bool) if active is None else np.asarray(active, bool)
+    sel = keep & (x[:, 2] >= z_lo) & (x[:, 2] <= z_hi) & (np.hypot(x[:, 0], x[:, 1]) <= cyl_radius)
+    vol = np.sum(4.0 / 3.0 * np.pi * r[sel] ** 3)
+    return float(vol / (np.pi * cyl_radius**2 * (z_hi - z_lo)))

@@ -1,0 +1,204 @@
+"""Neighbour search: a thin adapter over jax_md.space / jax_md.partition, plus a per-pair list.
+
+jax-md builds candidate pairs (half list, one global cutoff 2 r_max + range + skin) with its cell
+list; this module keeps them only where |x_i - x_j| < r_i + r_j + range + skin, sorted by the key
+(i, j), in a fixed-capacity `PairList`. Sorting makes the per-contact history remap on a rebuild a
+binary search. jax-md is imported only here, so its API changes stay local.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["PairList", "NeighborSpec", "allocate", "maybe_rebuild", "rebuild", "remap_history", "brute_force_pairs"]
+
+
+@dataclasses.dataclass(frozen=True)
+class NeighborSpec:
+    """Static description of the neighbour search (hashable).
+
+    Attributes:
+      box_lo, box_hi: Domain corners [m]; grains outside are reported lost.
+      r_max: Largest particle radius [m].
+      interaction_range: Largest surface gap at which a law still acts [m] (capillary rupture).
+      skin: Verlet skin [m]; the list is rebuilt when a grain moved more than skin/2.
+      pair_capacity: Capacity of the per-pair list (static).
+      candidate_capacity: Capacity of jax-md's candidate list, or 0 for jax-md's own choice.
+    """
+
+    box_lo: tuple
+    box_hi: tuple
+    r_max: float
+    interaction_range: float
+    skin: float
+    pair_capacity: int
+    candidate_capacity: int = 0
+
+    @property
+    def cutoff(self) -> float:
+        return 2.0 * self.r_max + self.interaction_range
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class PairList:
+    """Half list of candidate contacts (i < j), sorted by (i, j), padded with i = j = N.
+
+    Attributes:
+      i, j: Particle indices, (capacity,) int32.
+      count: Number of valid pairs (may exceed capacity: then `overflow` is set).
+      reference_position: Positions at the last build [m], (N, 3).
+      overflow: True if the pair list or jax-md's candidate/cell buffers overflowed.
+      rebuilds: Number of rebuilds since allocation.
+      candidates: jax-md NeighborList (OrderedSparse) used to rebuild.
+    """
+
+    i: jax.Array
+    j: jax.Array
+    count: jax.Array
+    reference_position: jax.Array
+    overflow: jax.Array
+    rebuilds: jax.Array
+    candidates: Any
+
+
+@functools.lru_cache(maxsize=32)
+def _neighbor_fns(spec: NeighborSpec):
+    from jax_md import partition, space
+
+    box = np.asarray(spec.box_hi, float) - np.asarray(spec.box_lo, float)
+    displacement, _ = space.free()
+    return partition.neighbor_list(
+        displacement, jnp.asarray(box), spec.cutoff, dr_threshold=spec.skin,
+        capacity_multiplier=1.25, format=partition.OrderedSparse,
+    )
+
+
+def _shifted(position, active, spec: NeighborSpec):
+    lo = jnp.asarray(spec.box_lo, position.dtype)
+    hi = jnp.asarray(spec.box_hi, position.dtype)
+    # jax-md's cell list needs every position inside [0, box); lost grains are parked in it.
+    eps = 1e-6 * (hi - lo)
+    return jnp.clip(position - lo, eps, hi - lo - eps)
+
+
+def _compact(candidates, position, radius, active, spec: NeighborSpec, capacity: int):
+    N = position.shape[0]
+    ci, cj = candidates.idx[0], candidates.idx[1]
+    valid = ci < N
+    ii = jnp.where(valid, ci, 0)
+    jj = jnp.where(valid, cj, 0)
+    d = position[ii] - position[jj]
+    reach = radius[ii] + radius[jj] + spec.interaction_range + spec.skin
+    valid = valid & (jnp.sum(d * d, axis=-1) < reach * reach) & active[ii] & active[jj]
+    lo = jnp.minimum(ii, jj)
+    hi = jnp.maximum(ii, jj)
+    key = _pair_key(lo, hi, N)
+    big = jnp.iinfo(key.dtype).max
+    key = jnp.where(valid, key, big)
+    count = jnp.sum(valid)
+    order = jnp.argsort(key)[:capacity] if key.shape[0] >= capacity else jnp.argsort(key)
+    sel_valid = valid[order]
+    out_i = jnp.where(sel_valid, lo[order], N).astype(jnp.int32)
+    out_j = jnp.where(sel_valid, hi[order], N).astype(jnp.int32)
+    pad = capacity - out_i.shape[0]
+    if pad > 0:
+        out_i = jnp.concatenate([out_i, jnp.full((pad,), N, jnp.int32)])
+        out_j = jnp.concatenate([out_j, jnp.full((pad,), N, jnp.int32)])
+    return out_i, out_j, count
+
+
+def _pair_key(i, j, N):
+    """Unique sortable key of the pair (i, j): i * (N + 1) + j (padding N sorts last)."""
+    if jax.config.jax_enable_x64:
+        return i.astype(jnp.int64) * (N + 1) + j.astype(jnp.int64)
+    if (N + 1) * (N + 1) >= 2**31:
+        raise ValueError(
+            f"Particle count {N} too large for 32-bit pair keys (max 46339); enable float64 mode "
+            "(jax_enable_x64) for larger systems")
+    return i.astype(jnp.int32) * (N + 1) + j.astype(jnp.int32)
+
+
+def allocate(position, radius, active, spec: NeighborSpec, capacity_factor: float = 1.2) -> tuple[PairList, NeighborSpec]:
+    """Build a pair list on the host (outside jit), sizing its capacity from the current state.
+
+    Returns the list and the spec with the chosen capacities filled in.
+    """
+    position = jnp.asarray(position)
+    fns = _neighbor_fns(dataclasses.replace(spec, pair_capacity=0, candidate_capacity=0))
+    shifted = _shifted(position, active, spec)
+    extra = 0
+    cand = fns.allocate(shifted, extra_capacity=extra)
+    if spec.candidate_capacity and spec.candidate_capacity > cand.idx.shape[1]:
+        cand = fns.allocate(shifted, extra_capacity=int(math.ceil((spec.candidate_capacity - cand.idx.shape[1]) / max(1, position.shape[0]))))
+    count = int(_compact(cand, position, radius, active, spec, max(1, cand.idx.shape[1]))[2])
+    cap = max(int(spec.pair_capacity), int(count * capacity_factor) + 64)
+    spec = dataclasses.replace(spec, pair_capacity=cap, candidate_capacity=int(cand.idx.shape[1]))
+    i, j, count = _compact(cand, position, radius, active, spec, cap)
+    overflow = jnp.asarray(bool(cand.did_buffer_overflow) or int(count) > cap)
+    pl = PairList(i=i, j=j, count=count.astype(jnp.int32), reference_position=position, overflow=overflow,
+                  rebuilds=jnp.zeros((), jnp.int32), candidates=cand)
+    return pl, spec
+
+
+def rebuild(pairs: PairList, position, radius, active, spec: NeighborSpec) -> PairList:
+    """Rebuild the list now (traceable)."""
+    shifted = _shifted(position, active, spec)
+    forced = pairs.candidates.set(reference_position=jnp.full_like(shifted, jnp.inf))
+    cand = forced.update(shifted)
+    i, j, count = _compact(cand, position, radius, active, spec, spec.pair_capacity)
+    overflow = pairs.overflow | jnp.asarray(cand.did_buffer_overflow, bool) | (count > spec.pair_capacity)
+    return PairList(i=i, j=j, count=count.astype(jnp.int32), reference_position=position, overflow=overflow,
+                    rebuilds=pairs.rebuilds + 1, candidates=cand)
+
+
+def remap_history(old: PairList, new: PairList, history: dict, n_particles: int) -> dict:
+    """Carry per-pair history from `old` to `new`: same (i, j) keeps its values, new pairs get 0."""
+    N = n_particles
+    old_key = _pair_key(old.i, old.j, N)
+    new_key = _pair_key(new.i, new.j, N)
+    pos = jnp.clip(jnp.searchsorted(old_key, new_key), 0, old_key.shape[0] - 1)
+    found = (old_key[pos] == new_key) & (new.i < N)
+
+    def take(h):
+        g = h[pos]
+        return jnp.where(found.reshape(found.shape + (1,) * (g.ndim - 1)), g, 0)
+
+    return jax.tree_util.tree_map(take, history)
+
+
+def needs_rebuild(pairs: PairList, position, spec: NeighborSpec):
+    """True when some grain moved more than skin/2 since the last build."""
+    d = position - pairs.reference_position
+    return jnp.max(jnp.sum(d * d, axis=-1)) > (0.5 * spec.skin) ** 2
+
+
+def maybe_rebuild(pairs: PairList, history: dict, position, radius, active, spec: NeighborSpec, force=None):
+    """Rebuild when needed (or when `force` is True) and remap the history; traceable."""
+    need = needs_rebuild(pairs, position, spec)
+    if force is not None:
+        need = need | force
+
+    def do(args):
+        p, h = args
+        new = rebuild(p, position, radius, active, spec)
+        return new, remap_history(p, new, h, position.shape[0])
+
+    return jax.lax.cond(need, do, lambda a: a, (pairs, history))
+
+
+def brute_force_pairs(position, radius, reach_extra: float) -> set:
+    """All pairs (i < j) with |x_i - x_j| < r_i + r_j + reach_extra, by an O(N^2) numpy search."""
+    x = np.asarray(position, float)
+    r = np.asarray(radius, float)
+    d = np.linalg.norm(x[:, None] - x[None], axis=-1)
+    m = d < (r[:, None] + r[None] + reach_extra)
+    ii, jj = np.nonzero(np.triu(m, k=1))
+    return set(zip(ii.tolist(), jj.tolist()))

@@ -1,0 +1,224 @@
+"""Calibratable physical parameters (`Params`) and their validation.
+
+`Params` is a pytree of arrays only, so a new value never triggers a recompilation, and every
+field can be differentiated. Names follow LS-DYNA's *CONTROL_DISCRETE_ELEMENT keyword as used in
+Flores-Johnson et al. 2016, Table 3; materials follow Table 1. All values are SI.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["Params", "Material", "MATERIALS", "PARAM_UNITS", "make_params", "validate_params"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Material:
+    """An isotropic elastic material (Flores-Johnson et al. 2016, Table 1).
+
+    Attributes:
+      density: Mass density [kg/m^3].
+      youngs_modulus: Young's modulus E [Pa].
+      poisson_ratio: Poisson ratio nu [-], in (-1, 0.5).
+    """
+
+    density: float
+    youngs_modulus: float
+    poisson_ratio: float
+
+
+MATERIALS = {
+    "sand": Material(2650.0, 70e9, 0.2),
+    "steel": Material(7800.0, 210e9, 0.3),
+    "polyolefin": Material(1200.0, 0.01e9, 0.37),
+}
+
+# Units of every Params field, used by docs, the CLI's --help and summary.json.
+PARAM_UNITS: dict[str, tuple[str, str]] = {
+    "density": ("kg/m^3", "particle mass density (Table 1, sand 2650)"),
+    "youngs_modulus": ("Pa", "particle Young's modulus E (Table 1, sand 70e9)"),
+    "poisson_ratio": ("-", "particle Poisson ratio nu (Table 1, sand 0.2); k = E/(3(1-2nu)), eq. (4)"),
+    "NDAMP": ("-", "normal damping, fraction of critical damping in [0, 1], eq. (8)"),
+    "TDAMP": ("-", "tangential damping, fraction of critical in [0, 1], eq. (8) with Kt"),
+    "fric": ("-", "particle-particle Coulomb friction coefficient, eq. (9)"),
+    "fricr": ("-", "particle-particle rolling friction coefficient (dimensionless, Mr = fricr R_roll FN)"),
+    "frics": ("-", "particle-wall static friction coefficient"),
+    "fricd": ("-", "particle-wall dynamic (sliding) friction coefficient"),
+    "fricr_wall": ("-", "particle-wall rolling friction coefficient; NaN means 'use fricr'"),
+    "rdamp": ("-", "rolling damping, fraction of critical for the rolling spring (Ai et al. 2011)"),
+    "NORMK": ("-", "normal stiffness penalty factor, eq. (4) (LS-DYNA default 0.01)"),
+    "SHEARK": ("-", "tangential/normal stiffness ratio, eq. (6) (default 2/7)"),
+    "TSSFAC": ("-", "time-step scale factor of eq. (5) for the default time step"),
+    "dt": ("s", "time step; NaN means 'default from TSSFAC', eq. (5)"),
+    "gravity": ("m/s^2", "gravitational acceleration vector, shape (3,)"),
+    "surface_tension": ("N/m", "liquid surface tension gamma (water 0.072), eq. (11)"),
+    "contact_angle": ("rad", "liquid-solid contact angle theta, eq. (11)"),
+    "VOL": ("-", "liquid bridge volume fraction in (0, 1], eq. (13)"),
+}
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Params:
+    """Physical parameters, all traced arrays (SI units; see `PARAM_UNITS`).
+
+    Attributes:
+      density: Particle density [kg/m^3], scalar.
+      youngs_modulus: Particle Young's modulus [Pa], scalar.
+      poisson_ratio: Particle Poisson ratio [-], scalar.
+      NDAMP: Normal damping ratio [-] (Flores-Johnson et al. 2016, eq. (8)).
+      TDAMP: Tangential damping ratio [-].
+      fric: Particle-particle Coulomb coefficient [-], eq. (9).
+      fricr: Rolling friction coefficient [-], Mr = fricr * R_roll * FN (spec PHYSICS 2).
+      frics: Particle-wall static friction [-].
+      fricd: Particle-wall dynamic friction [-].
+      fricr_wall: Particle-wall rolling friction [-]; NaN = same as `fricr`.
+      rdamp: Rolling-spring damping ratio [-] (Ai et al. 2011, type C model).
+      NORMK: Normal stiffness factor [-], eq. (4).
+      SHEARK: Kt/Kn [-], eq. (6).
+      TSSFAC: Time-step scale factor [-], eq. (5).
+      dt: Time step [s].
+      gravity: Gravitational acceleration [m/s^2], shape (3,).
+      surface_tension: Liquid surface tension [N/m], eq. (11).
+      contact_angle: Contact angle [rad], eq. (11).
+      VOL: Liquid bridge volume fraction [-], eq. (13).
+    """
+
+    density: jax.Array
+    youngs_modulus: jax.Array
+    poisson_ratio: jax.Array
+    NDAMP: jax.Array
+    TDAMP: jax.Array
+    fric: jax.Array
+    fricr: jax.Array
+    frics: jax.Array
+    fricd: jax.Array
+    fricr_wall: jax.Array
+    rdamp: jax.Array
+    NORMK: jax.Array
+    SHEARK: jax.Array
+    TSSFAC: jax.Array
+    dt: jax.Array
+    gravity: jax.Array
+    surface_tension: jax.Array
+    contact_angle: jax.Array
+    VOL: jax.Array
+
+    def replace(self, **changes: Any) -> "Params":
+        """Return a copy with fields replaced; names are checked, values cast to this dtype."""
+        unknown = sorted(set(changes) - set(PARAM_UNITS))
+        if unknown:
+            raise ValueError(f"Unknown parameter name(s) {unknown}; known: {sorted(PARAM_UNITS)}")
+        dtype = self.density.dtype
+        cast = {k: jnp.asarray(v, dtype=dtype) for k, v in changes.items()}
+        return dataclasses.replace(self, **cast)
+
+    def bulk_modulus(self) -> jax.Array:
+        """Compression modulus k = E / (3 (1 - 2 nu)) [Pa] (Flores-Johnson et al. 2016, below eq. (4))."""
+        return self.youngs_modulus / (3.0 * (1.0 - 2.0 * self.poisson_ratio))
+
+    def rolling_friction_wall(self) -> jax.Array:
+        """Particle-wall rolling coefficient [-]: `fricr_wall`, or `fricr` where that is NaN."""
+        return jnp.where(jnp.isnan(self.fricr_wall), self.fricr, self.fricr_wall)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-Python values (for summary.json)."""
+        out = {}
+        for f in dataclasses.fields(self):
+            v = np.asarray(getattr(self, f.name))
+            out[f.name] = v.tolist() if v.ndim else (None if math.isnan(float(v)) else float(v))
+        return out
+
+
+_DEFAULTS: dict[str, Any] = {
+    "density": MATERIALS["sand"].density,
+    "youngs_modulus": MATERIALS["sand"].youngs_modulus,
+    "poisson_ratio": MATERIALS["sand"].poisson_ratio,
+    # Table 3 of Flores-Johnson et al. 2016.
+    "NDAMP": 0.7,
+    "TDAMP": 0.7,
+    "fric": 0.6,
+    "fricr": 0.1,
+    "frics": 0.3,
+    "fricd": 0.3,
+    "fricr_wall": float("nan"),
+    "rdamp": 0.3,
+    "NORMK": 0.01,
+    "SHEARK": 2.0 / 7.0,
+    # LS-DYNA's 0.9 is unstable with NDAMP = 0.7 under central differences (spec PHYSICS 5).
+    "TSSFAC": 0.15,
+    "dt": float("nan"),
+    "gravity": (0.0, 0.0, -9.81),
+    "surface_tension": 0.072,
+    "contact_angle": math.radians(40.0),
+    "VOL": 0.16,
+}
+
+
+def make_params(dtype: Any = jnp.float32, **overrides: Any) -> Params:
+    """Build `Params` from the paper's defaults (Tables 1 and 3) and named overrides.
+
+    Args:
+      dtype: Floating dtype of every field (float32 default, float64 needs `jax_enable_x64`).
+      **overrides: Any `Params` field by name, in SI units (see `PARAM_UNITS`). Unknown names
+        raise ValueError.
+
+    Returns:
+      Validated `Params`. `dt` stays NaN (meaning "default") unless given; `jaxdem.simulate`
+      resolves it from eq. (5).
+    """
+    unknown = sorted(set(overrides) - set(_DEFAULTS))
+    if unknown:
+        raise ValueError(f"Unknown parameter name(s) {unknown}; known: {sorted(_DEFAULTS)}")
+    values = {**_DEFAULTS, **overrides}
+    validate_params(values)
+    return Params(**{k: jnp.asarray(v, dtype=dtype) for k, v in values.items()})
+
+
+def _scalar(name: str, value: Any) -> float:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != ():
+        raise ValueError(f"Parameter '{name}' must be a scalar, got shape {arr.shape}")
+    return float(arr)
+
+
+def validate_params(values: "dict[str, Any] | Params") -> None:
+    """Check physical bounds eagerly (before jit); raise ValueError naming field, value and unit."""
+    if isinstance(values, Params):
+        values = {f.name: getattr(values, f.name) for f in dataclasses.fields(values)}
+
+    def fail(name: str, v: Any, rule: str) -> None:
+        unit = PARAM_UNITS[name][0]
+        raise ValueError(f"Parameter '{name}' = {v} [{unit}] is invalid: {rule}")
+
+    for name, v in values.items():
+        if name == "gravity":
+            g = np.asarray(v, dtype=float)
+            if g.shape != (3,) or not np.all(np.isfinite(g)):
+                fail(name, v, "must be a finite vector of shape (3,)")
+            continue
+        x = _scalar(name, v)
+        if name in ("fricr_wall", "dt") and math.isnan(x):
+            continue
+        if not math.isfinite(x):
+            fail(name, x, "must be finite")
+        if name in ("density", "youngs_modulus", "NORMK", "SHEARK", "TSSFAC") and x <= 0:
+            fail(name, x, "must be > 0")
+        if name == "poisson_ratio" and not (-1.0 < x < 0.5):
+            fail(name, x, "must lie in (-1, 0.5); at 0.5 the bulk modulus k = E/(3(1-2nu)) is infinite")
+        if name in ("NDAMP", "TDAMP", "rdamp") and not (0.0 <= x <= 1.0):
+            fail(name, x, "must lie in [0, 1] (fraction of critical damping)")
+        if name in ("fric", "fricr", "frics", "fricd", "fricr_wall", "surface_tension") and x < 0:
+            fail(name, x, "must be >= 0")
+        if name == "dt" and x <= 0:
+            fail(name, x, "must be > 0")
+        if name == "contact_angle" and not (0.0 <= x < math.pi / 2):
+            fail(name, x, "must lie in [0, pi/2) rad, i.e. [0, 90) deg")
+        if name == "VOL" and not (0.0 < x <= 1.0):
+            fail(name, x, "must lie in (0, 1]")

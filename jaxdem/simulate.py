@@ -1,0 +1,227 @@
+"""Time stepping: default and critical time steps, one step, chunked `lax.scan` rollouts, host loop.
+
+The host loop runs `chunk` steps inside one jitted `lax.scan`, then checks the status bits: on a
+neighbour overflow it re-runs the chunk from its start with a larger capacity (contacts are never
+dropped silently); on a non-finite state it stops with `SimulationError` after the output so far
+is on disk. Output is written and progress printed after every chunk.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import sys
+import time as _time
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import neighbors as _nb
+from .contact.mixing import sphere_mass
+from .contact.model import zero_history
+from .forces import compute_forces, particle_mass_inertia
+from .integrate import leapfrog
+from .params import Params, validate_params
+from .state import Config, State, Status
+from .walls import advance_walls
+
+__all__ = ["SimulationError", "default_time_step", "critical_time_step", "resolve_params", "step", "rollout",
+           "run", "kinetic_energy", "grow_capacity"]
+
+
+class SimulationError(RuntimeError):
+    """A run stopped because its state became invalid (status bits say why)."""
+
+
+def _stiffest(radius, params: Params, wall: bool = True):
+    """min over contact kinds of m*/Kn [s^2] and the matching (m*, Kn) (host, numpy)."""
+    r = np.unique(np.asarray(radius, float))
+    rho = float(params.density)
+    k = float(params.bulk_modulus())
+    normk = float(params.NORMK)
+    m = 4.0 / 3.0 * math.pi * r**3 * rho
+    cands = []
+    # Every pair of distinct radii (few sizes in practice); with many sizes, the extremes suffice
+    # because m*/Kn is monotone in each radius for like materials.
+    rr = r if r.size <= 16 else np.array([r.min(), r.max()])
+    mm = 4.0 / 3.0 * math.pi * rr**3 * rho
+    a = rr[:, None]; b = rr[None, :]
+    ma = mm[:, None]; mb = mm[None, :]
+    kn = k * a * k * b / (k * a + k * b) * normk
+    meff = ma * mb / (ma + mb)
+    cands.append((meff / kn).min())
+    if wall:
+        cands.append((m / (k * r * normk)).min())
+    return float(min(cands))
+
+
+def default_time_step(radius, params: Params) -> float:
+    """Default time step [s]: eq. (5) with TSSFAC, dt = TSSFAC sqrt(m*/Kn) of the stiffest contact."""
+    return float(params.TSSFAC) * math.sqrt(_stiffest(radius, params))
+
+
+def critical_time_step(radius, params: Params) -> float:
+    """Damped stability limit of one contact under central differences [s] (spec PHYSICS 5).
+
+    dt_crit = (2/omega)(sqrt(1 + zeta^2) - zeta), omega = sqrt(Kn/m*), zeta = NDAMP, for the
+    stiffest contact; the tangential spring (Kt = SHEARK Kn with TDAMP) is checked as well.
+    """
+    t = math.sqrt(_stiffest(radius, params))
+    zn = float(params.NDAMP)
+    lim = 2.0 * t * (math.sqrt(1 + zn * zn) - zn)
+    zt = float(params.TDAMP)
+    lim_t = 2.0 * t / math.sqrt(float(params.SHEARK)) * (math.sqrt(1 + zt * zt) - zt)
+    return min(lim, lim_t)
+
+
+def resolve_params(params: Params, radius) -> Params:
+    """Validate `params` and fill in the default time step; refuse an unstable user time step."""
+    validate_params(params)
+    dt = float(params.dt)
+    crit = critical_time_step(radius, params)
+    if math.isnan(dt):
+        dt = default_time_step(radius, params)
+    if dt > crit:
+        raise ValueError(
+            f"Parameter 'dt' = {dt:.4g} [s] exceeds the damped stability limit {crit:.4g} s of the stiffest "
+            f"contact (spec PHYSICS 5; default would be {default_time_step(radius, params):.4g} s with TSSFAC)")
+    return params.replace(dt=dt)
+
+
+def kinetic_energy(state: State, params: Params):
+    """Translational plus rotational kinetic energy of active grains [J]."""
+    m, inertia = particle_mass_inertia(state.radius, params)
+    act = state.active
+    et = 0.5 * jnp.sum(jnp.where(act, m * jnp.sum(state.velocity**2, -1), 0.0))
+    er = 0.5 * jnp.sum(jnp.where(act, inertia * jnp.sum(state.angular_velocity**2, -1), 0.0))
+    return et + er
+
+
+def step(state: State, params: Params, config: Config, force_rebuild=None) -> State:
+    """Advance one time step (traceable; `config` static)."""
+    spec = config.neighbors
+    dt = params.dt
+    pairs, hist = _nb.maybe_rebuild(state.pairs, state.pair_history, state.position, state.radius,
+                                    state.active, spec, force=force_rebuild)
+    state = state.replace(pairs=pairs, pair_history=hist)
+    fr = compute_forces(state, params, config, dt)
+    m, inertia = particle_mass_inertia(state.radius, params)
+    x, v, w = leapfrog(state.position, state.velocity, state.angular_velocity, fr.force, fr.torque, m, inertia,
+                       params.gravity, dt, state.active, rotation=config.rotation)
+    lo = jnp.asarray(spec.box_lo, x.dtype)
+    hi = jnp.asarray(spec.box_hi, x.dtype)
+    inside = jnp.all((x >= lo) & (x <= hi), axis=-1)
+    active = state.active & inside
+    # A lost grain is frozen where it left, so it never re-enters the contact search.
+    x = jnp.where(active[:, None], x, jnp.where(state.active[:, None], jnp.clip(x, lo, hi), state.position))
+    v = jnp.where(active[:, None], v, 0.0)
+    w = jnp.where(active[:, None], w, 0.0)
+    status = state.status
+    status = status | jnp.where(pairs.overflow, Status.NEIGHBOR_OVERFLOW, 0)
+    finite = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(v)) & jnp.all(jnp.isfinite(w))
+    status = status | jnp.where(finite, 0, Status.NONFINITE)
+    status = status | jnp.where(fr.max_overlap_ratio > 0.2, Status.EXCESSIVE_OVERLAP, 0)
+    return state.replace(position=x, velocity=v, angular_velocity=w, active=active,
+                         walls=advance_walls(state.walls, dt), pair_history=fr.pair_history,
+                         wall_history=fr.wall_history, wall_force=fr.wall_force, time=state.time + dt,
+                         step=state.step + 1, status=status.astype(jnp.int32))
+
+
+@functools.partial(jax.jit, static_argnames=("config", "n_steps"))
+def rollout(state: State, params: Params, config: Config, n_steps: int) -> State:
+    """`n_steps` steps in one `lax.scan` (jitted; a new `params` value does not recompile)."""
+    def body(s, _):
+        return step(s, params, config), None
+    state, _ = jax.lax.scan(body, state, None, length=n_steps)
+    return state
+
+
+def grow_capacity(state: State, config: Config, factor: float = 1.6) -> tuple[State, Config]:
+    """Re-allocate the pair list with a larger capacity, carrying the history over (host)."""
+    spec = config.neighbors
+    spec = dataclasses.replace(spec, pair_capacity=int(spec.pair_capacity * factor) + 64,
+                               candidate_capacity=int(spec.candidate_capacity * factor) + 64)
+    new_pairs, spec = _nb.allocate(state.position, state.radius, state.active, spec, capacity_factor=factor)
+    hist = _nb.remap_history(state.pairs, new_pairs, state.pair_history, state.n)
+    hist = jax.tree_util.tree_map(lambda h: jnp.asarray(h), hist)
+    new_pairs = dataclasses.replace(new_pairs, overflow=jnp.asarray(False))
+    return state.replace(pairs=new_pairs, pair_history=hist), dataclasses.replace(config, neighbors=spec)
+
+
+class _Progress:
+    def __init__(self, total: int, n: int, enabled: bool, label: str):
+        self.total, self.n, self.enabled, self.label = total, n, enabled, label
+        self.t0 = _time.perf_counter()
+
+    def __call__(self, done: int, sim_time: float, extra: str = "") -> None:
+        if not self.enabled:
+            return
+        el = _time.perf_counter() - self.t0
+        rate = done * self.n / el if el > 0 else 0.0
+        eta = (self.total - done) * el / done if done else float("nan")
+        sys.stderr.write(f"\r[{self.label}] step {done}/{self.total}  t = {sim_time * 1e3:.3f} ms  "
+                         f"{rate:.3g} particle-steps/s  ETA {eta:.0f} s {extra}   ")
+        if done >= self.total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def run(state: State, params: Params, config: Config, n_steps: int, *, chunk: int = 1000,
+        on_chunk: Callable[[State], None] | None = None, progress: bool = True, label: str = "jaxdem",
+        stop_when: Callable[[State], bool] | None = None) -> tuple[State, Config, dict]:
+    """Run `n_steps` steps in chunks of `chunk`, handling overflow, output and progress on the host.
+
+    Args:
+      state, params, config: Initial state, parameters (dt resolved by `resolve_params` if NaN),
+        static config.
+      n_steps: Number of steps. chunk: steps per jitted `lax.scan` call (and per output frame).
+      on_chunk: Called with the state after each chunk (e.g. an HDF5 writer's `append`).
+      progress: Print steps, simulated time, particle-steps/s and ETA to stderr.
+      stop_when: Optional predicate on the state after a chunk that ends the run early.
+
+    Returns:
+      (final state, final config (capacity may have grown), info dict with wall_time_s,
+      particle_steps_per_s, steps, regrows).
+    """
+    if n_steps < 0 or chunk < 1:
+        raise ValueError(f"'n_steps' = {n_steps} must be >= 0 and 'chunk' = {chunk} >= 1")
+    if math.isnan(float(params.dt)):
+        params = resolve_params(params, state.radius)
+    prog = _Progress(n_steps, state.n, progress, label)
+    done = 0
+    regrows = 0
+    t_start = _time.perf_counter()
+    t_compute = 0.0
+    while done < n_steps:
+        k = min(chunk, n_steps - done)
+        t0 = _time.perf_counter()
+        new = rollout(state, params, config, k)
+        bits = int(new.status)
+        t_compute += _time.perf_counter() - t0
+        if bits & Status.NEIGHBOR_OVERFLOW:
+            regrows += 1
+            if regrows > 8:
+                raise SimulationError("neighbour list keeps overflowing after 8 regrowths")
+            state, config = grow_capacity(state, config)
+            continue
+        state = new
+        done += k
+        if on_chunk is not None:
+            on_chunk(state)
+        if bits & Status.NONFINITE:
+            raise SimulationError(f"state became non-finite near step {int(state.step)} "
+                                  f"(t = {float(state.time):.4g} s): {Status.describe(bits)}")
+        lost = int(state.n - int(jnp.sum(state.active)))
+        prog(done, float(state.time), f"lost {lost}" if lost else "")
+        if stop_when is not None and stop_when(state):
+            prog.total = done
+            prog(done, float(state.time))
+            break
+    wall = _time.perf_counter() - t_start
+    info = {"wall_time_s": wall, "compute_time_s": t_compute, "steps": done, "regrows": regrows,
+            "particle_steps_per_s": done * state.n / wall if wall > 0 else float("nan"),
+            "status": Status.describe(int(state.status)), "lost_particles": int(state.n - int(jnp.sum(state.active)))}
+    return state, config, info

@@ -1,0 +1,203 @@
+"""Simulation `State` (traced, changes every step) and `Config` (static, hashable).
+
+`Params` (traced physical values) lives in `jaxdem.params`. The three are never mixed: the step
+function is `step(state, params, config)` with `config` static.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import neighbors as _nb
+from .contact.model import zero_history
+from .walls import Walls, make_walls
+
+__all__ = ["State", "Config", "Status", "make_state"]
+
+
+class Status:
+    """Status bits set inside jit and checked on the host after each chunk."""
+
+    NEIGHBOR_OVERFLOW = 1
+    NONFINITE = 2
+    EXCESSIVE_OVERLAP = 4
+
+    @staticmethod
+    def describe(bits: int) -> list[str]:
+        out = []
+        if bits & Status.NEIGHBOR_OVERFLOW:
+            out.append("neighbour list overflow")
+        if bits & Status.NONFINITE:
+            out.append("non-finite position/velocity")
+        if bits & Status.EXCESSIVE_OVERLAP:
+            out.append("overlap above 20% of a radius (time step too large or contact too soft)")
+        return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """Static configuration: capacities, law choices, counts (hashable; a change recompiles).
+
+    Attributes:
+      neighbors: `jaxdem.neighbors.NeighborSpec` (domain [m], cutoffs [m], capacities).
+      rolling: Enable the rolling-resistance slot.
+      rotation: Integrate rotations (False locks them: clean sliding tests).
+      capillary: Enable the capillary-bridge slot (Flores-Johnson et al. 2016, eqs. 11-13).
+      dtype: 'float32' or 'float64'.
+    """
+
+    neighbors: _nb.NeighborSpec
+    rolling: bool = True
+    rotation: bool = True
+    capillary: bool = False
+    dtype: str = "float32"
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class State:
+    """Everything that changes during a run (all traced).
+
+    Attributes:
+      position: Particle centres [m], shape (N, 3).
+      velocity: Velocities [m/s], shape (N, 3).
+      angular_velocity: Angular velocities [rad/s], shape (N, 3).
+      radius: Radii [m], shape (N,).
+      active: False for grains that left the domain (frozen, no contacts), shape (N,).
+      walls: `Walls` (positions move with their velocities).
+      pairs: `PairList` of candidate contacts.
+      pair_history: Per-pair history dict, leading shape (capacity,).
+      wall_history: Per-(particle, wall) history dict, leading shape (N, W).
+      wall_force: Force of the particles on each wall [N], shape (W, 3) (last step).
+      time: Simulated time [s]. step: Step counter. status: `Status` bits.
+    """
+
+    position: jax.Array
+    velocity: jax.Array
+    angular_velocity: jax.Array
+    radius: jax.Array
+    active: jax.Array
+    walls: Walls
+    pairs: _nb.PairList
+    pair_history: dict
+    wall_history: dict
+    wall_force: jax.Array
+    time: jax.Array
+    step: jax.Array
+    status: jax.Array
+
+    @property
+    def n(self) -> int:
+        return self.position.shape[0]
+
+    def replace(self, **kw: Any) -> "State":
+        return dataclasses.replace(self, **kw)
+
+
+def _dtype(name: str):
+    if name not in ("float32", "float64"):
+        raise ValueError(f"Config field 'dtype' = {name!r} must be 'float32' or 'float64'")
+    if name == "float64" and not jax.config.jax_enable_x64:
+        raise ValueError("Config field 'dtype' = 'float64' needs jax_enable_x64: call jaxdem.enable_float64() first")
+    return jnp.float32 if name == "float32" else jnp.float64
+
+
+def make_state(position, radius, *, velocity=None, angular_velocity=None, walls: Walls | None = None,
+               box_lo=None, box_hi=None, skin: float | None = None, interaction_range: float = 0.0,
+               rolling: bool = True, rotation: bool = True, capillary: bool = False,
+               dtype: str = "float32", wall_overlap_tolerance: float = 0.05) -> tuple[State, Config]:
+    """Validate inputs eagerly and build the initial `State` and its `Config`.
+
+    Args:
+      position: Particle centres [m], (N, 3). radius: radii [m], (N,).
+      velocity: [m/s] (N, 3), default 0. angular_velocity: [rad/s] (N, 3), default 0.
+      walls: `Walls` (default none).
+      box_lo, box_hi: Domain corners [m] (default: the particles' bounding box, padded).
+      skin: Verlet skin [m] (default 0.25 r_max).
+      interaction_range: Largest gap at which a law acts [m] (capillary rupture distance).
+      rolling, rotation, capillary: law switches (see `Config`).
+      dtype: 'float32' (default) or 'float64'.
+      wall_overlap_tolerance: Largest initial particle-wall overlap allowed, as a fraction of the
+        particle radius [-].
+
+    Raises:
+      ValueError naming the field, for negative radius, non-finite values, wrong shapes,
+      particles starting inside a wall, or an invalid domain.
+    """
+    dt = _dtype(dtype)
+    x = np.asarray(position, dtype=float)
+    r = np.asarray(radius, dtype=float)
+    if x.ndim != 2 or x.shape[1] != 3:
+        raise ValueError(f"Field 'position' [m] must have shape (N, 3), got {x.shape}")
+    N = x.shape[0]
+    if N < 1:
+        raise ValueError("Field 'position' [m] must hold at least one particle")
+    if r.shape != (N,):
+        raise ValueError(f"Field 'radius' [m] must have shape ({N},), got {r.shape}")
+    if not np.all(np.isfinite(x)):
+        bad = int(np.argwhere(~np.isfinite(x))[0, 0])
+        raise ValueError(f"Field 'position' [m] has a non-finite value at particle {bad}: {x[bad].tolist()}")
+    if not np.all(np.isfinite(r)) or np.any(r <= 0):
+        bad = int(np.argwhere(~(np.isfinite(r) & (r > 0)))[0, 0])
+        raise ValueError(f"Field 'radius' [m] must be finite and > 0; particle {bad} has {r[bad]}")
+    v = np.zeros_like(x) if velocity is None else np.asarray(velocity, float)
+    w = np.zeros_like(x) if angular_velocity is None else np.asarray(angular_velocity, float)
+    for name, a in (("velocity", v), ("angular_velocity", w)):
+        unit = "m/s" if name == "velocity" else "rad/s"
+        if a.shape != (N, 3):
+            raise ValueError(f"Field '{name}' [{unit}] must have shape ({N}, 3), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"Field '{name}' [{unit}] has non-finite values")
+    if walls is None:
+        walls = make_walls(dtype=dt)
+    rmax = float(r.max())
+    if box_lo is None:
+        box_lo = tuple((x.min(0) - 4 * rmax).tolist())
+    if box_hi is None:
+        box_hi = tuple((x.max(0) + 4 * rmax).tolist())
+    box_lo = tuple(float(b) for b in box_lo)
+    box_hi = tuple(float(b) for b in box_hi)
+    if len(box_lo) != 3 or len(box_hi) != 3 or not all(h > l for l, h in zip(box_lo, box_hi)):
+        raise ValueError(f"Fields 'box_lo'/'box_hi' [m] must be 3-vectors with hi > lo, got {box_lo}, {box_hi}")
+    outside = np.any((x < np.asarray(box_lo)) | (x > np.asarray(box_hi)), axis=1)
+    if outside.any():
+        k = int(np.argmax(outside))
+        raise ValueError(f"Field 'position' [m]: particle {k} at {x[k].tolist()} is outside the domain {box_lo}..{box_hi}")
+    if skin is None:
+        skin = 0.25 * rmax
+    if not skin > 0:
+        raise ValueError(f"Field 'skin' = {skin} [m] must be > 0")
+    if interaction_range < 0:
+        raise ValueError(f"Field 'interaction_range' = {interaction_range} [m] must be >= 0")
+
+    xj = jnp.asarray(x, dt)
+    rj = jnp.asarray(r, dt)
+    vj = jnp.asarray(v, dt)
+    wj = jnp.asarray(w, dt)
+    active = jnp.ones((N,), bool)
+    W = sum(walls.counts)
+    if W:
+        from .walls import wall_geometry
+        geom, valid, _ = wall_geometry(xj, vj, wj, rj, walls)
+        ov = np.where(np.asarray(valid), np.asarray(geom.overlap), -np.inf) / r[:, None]
+        if np.nanmax(ov) > wall_overlap_tolerance:
+            p, wi = np.unravel_index(int(np.nanargmax(ov)), ov.shape)
+            raise ValueError(
+                f"Field 'position' [m]: particle {p} overlaps wall {wi} by {ov[p, wi]:.3g} of its radius "
+                f"(tolerance {wall_overlap_tolerance}); move it out of the wall before starting")
+    spec = _nb.NeighborSpec(box_lo=box_lo, box_hi=box_hi, r_max=rmax, interaction_range=float(interaction_range),
+                            skin=float(skin), pair_capacity=0)
+    pairs, spec = _nb.allocate(xj, rj, active, spec)
+    config = Config(neighbors=spec, rolling=rolling, rotation=rotation, capillary=capillary, dtype=dtype)
+    state = State(
+        position=xj, velocity=vj, angular_velocity=wj, radius=rj, active=active, walls=walls,
+        pairs=pairs, pair_history=zero_history((spec.pair_capacity,), dt),
+        wall_history=zero_history((N, W), dt), wall_force=jnp.zeros((W, 3), dt),
+        time=jnp.zeros((), dt), step=jnp.zeros((), jnp.int32), status=jnp.zeros((), jnp.int32),
+    )
+    return state, config

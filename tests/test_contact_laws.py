@@ -1,0 +1,92 @@
+"""Contact laws against closed forms (spec PHYSICS 2-3)."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxdem import contact, simulate
+from jaxdem.params import make_params
+
+from helpers import contact_time_scale, two_spheres
+
+
+def test_restitution_closed_form_values():
+    # Spec PHYSICS 2: zeta = 0.7 gives e = 0.210 with the clip; the unclipped form is smaller.
+    assert float(contact.restitution_coefficient(0.7)) == pytest.approx(0.2103, abs=5e-4)
+    assert float(contact.restitution_coefficient(0.0)) == pytest.approx(1.0)
+    assert float(contact.restitution_coefficient(0.7, clipped=False)) == pytest.approx(math.exp(-math.pi * 0.7 / math.sqrt(1 - 0.49)), rel=1e-6)
+
+
+def test_normal_stiffness_eq4_and_wall_limit():
+    k, r1, r2 = 3.0e10, 1e-4, 3e-4
+    kn = float(contact.normal_stiffness(k, r1, k, r2, 0.01))
+    assert kn == pytest.approx(k * r1 * k * r2 / (k * r1 + k * r2) * 0.01, rel=1e-6)
+    assert float(contact.normal_stiffness(k, r1, jnp.inf, jnp.inf, 0.01)) == pytest.approx(k * r1 * 0.01, rel=1e-6)
+
+
+def test_normal_force_clipped_never_pulls():
+    f = contact.normal_force(jnp.array([1e-6, 1e-6, -1e-6]), jnp.array([0.0, -10.0, -1.0]), 1e4, 1e-8, 0.7)
+    assert float(f[0]) == pytest.approx(1e-2, rel=1e-5)
+    assert float(f[1]) == 0.0 and float(f[2]) == 0.0
+
+
+def _collide(ndamp, h):
+    """Measured restitution of a head-on collision with dt = h sqrt(m*/Kn)."""
+    r = 0.2e-3
+    # float64: at these small time steps float32 position round-off (1e-4 of the overlap) is
+    # larger than the discretisation error whose convergence is tested.
+    with jax.enable_x64(True):
+        state, config = two_spheres(r=r, gap=1e-3, speed=0.1, dtype="float64")
+        p = make_params(jnp.float64, gravity=(0.0, 0.0, 0.0), NDAMP=ndamp, fric=0.0)
+        t = contact_time_scale(r, p)
+        p = p.replace(dt=h * t)
+        n = int(math.ceil((0.004 * r / 0.1 + 6 * t) / (h * t)))
+        s = simulate.rollout(state, p, config, n)
+        v = np.asarray(s.velocity)
+    return (v[1, 0] - v[0, 0]) / 0.2
+
+
+@pytest.mark.parametrize("ndamp", [0.0, 0.3, 0.7, 0.9])
+def test_restitution_vs_ndamp_converges(ndamp):
+    e_exact = float(contact.restitution_coefficient(ndamp))
+    e = [_collide(ndamp, h) for h in (0.04, 0.02, 0.01)]
+    err = [abs(x - e_exact) for x in e]
+    assert err[2] / e_exact < 0.01, (ndamp, e, e_exact)
+    if ndamp > 0:
+        # First-order scheme (damping sees the half-step velocity): the error shrinks with dt.
+        # Below h ~ 0.01 the contact-onset phase within a step dominates, so compare coarser steps.
+        assert err[1] < 0.75 * err[0] and err[2] < 0.5 * err[0], (e, e_exact)
+
+
+def test_tangential_coulomb_cap_and_spring_rescale():
+    n = jnp.array([0.0, 0.0, 1.0])
+    f, xi, sl = contact.tangential_force(jnp.array([1e-6, 0.0, 0.0]), jnp.zeros(3), n, 1.0, 1e4, 1e-8, 0.0,
+                                         0.3, 0.2, 0.0, 1e-7, True)
+    # Trial 1e-2 N < 0.3 N: sticks, elastic.
+    assert float(f[0]) == pytest.approx(-1e-2, rel=1e-5) and float(sl) == 0.0
+    f, xi, sl = contact.tangential_force(jnp.array([1e-4, 0.0, 0.0]), jnp.zeros(3), n, 1.0, 1e4, 1e-8, 0.0,
+                                         0.3, 0.2, 0.0, 1e-7, True)
+    # Trial 1 N > 0.3 N (static): slides at the dynamic limit, spring stores exactly that force.
+    assert float(f[0]) == pytest.approx(-0.2, rel=1e-5) and float(sl) == 1.0
+    assert float(xi[0]) * 1e4 == pytest.approx(0.2, rel=1e-5)
+    # Once sliding, the dynamic limit applies.
+    f, xi, sl = contact.tangential_force(jnp.array([2.5e-5, 0.0, 0.0]), jnp.zeros(3), n, 1.0, 1e4, 1e-8, 0.0,
+                                         0.3, 0.2, 1.0, 1e-7, True)
+    assert float(f[0]) == pytest.approx(-0.2, rel=1e-5) and float(sl) == 1.0
+
+
+def test_rotate_to_tangent_plane_keeps_length():
+    s = jnp.array([1.0, 0.0, 1.0])
+    out = contact.rotate_to_tangent_plane(s, jnp.array([0.0, 0.0, 1.0]))
+    assert np.allclose(np.asarray(out), [math.sqrt(2), 0, 0], atol=1e-6)
+
+
+def test_rolling_torque_cap():
+    n = jnp.array([0.0, 0.0, 1.0])
+    m, th = contact.rolling_torque(jnp.zeros(3), jnp.array([100.0, 0.0, 0.0]), n, 1.0, 1.0, 1e-12, 0.3, 0.1, 1e-4,
+                                   1e-7, True)
+    assert float(jnp.linalg.norm(m)) == pytest.approx(0.1 * 1e-4 * 1.0, rel=1e-5)
+    assert float(m[0]) < 0  # opposes the rolling velocity
