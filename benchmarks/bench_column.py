@@ -15,8 +15,11 @@ if __name__ == "__main__":
     ap.add_argument("--particles", type=int, default=32000)
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--float64", action="store_true")
+    ap.add_argument("--liggghts-dump", default=None,
+                    help="start from the column LIGGGHTS settled (text dump: id radius x y z ...), for a like-for-like comparison")
     a = ap.parse_args()
     if a.float64:
         import jaxdem
         jaxdem.enable_float64()
-    print(json.dumps(bench_main(a.particles, a.steps, "float64" if a.float64 else "float32")))
+    print(json.dumps(bench_main(a.particles, a.steps, "float64" if a.float64 else "float32",
+                                liggghts_dump=a.liggghts_dump)))

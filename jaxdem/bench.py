@@ -49,9 +49,31 @@ def settled_column(n: int, seed: int = 0, progress: bool = True):
     return x[keep], r[keep]
 
 
-def bench_main(n: int = 32000, steps: int = 2000, dtype: str = "float32", seed: int = 0, progress: bool = True) -> dict:
-    """Time `steps` steps of the settled column; returns the JSON-able result."""
-    x, r = settled_column(n, seed, progress)
+def read_liggghts_dump(path: str):
+    """Positions [m] and radii [m] from a LIGGGHTS text dump with columns id radius x y z ..."""
+    with open(path) as f:
+        lines = f.readlines()
+    k = next(i for i, l in enumerate(lines) if l.startswith("ITEM: ATOMS"))
+    cols = lines[k].split()[2:]
+    data = np.loadtxt(lines[k + 1:])
+    data = data[np.argsort(data[:, cols.index("id")])]
+    x = data[:, [cols.index("x"), cols.index("y"), cols.index("z")]]
+    return x, data[:, cols.index("radius")]
+
+
+def bench_main(n: int = 32000, steps: int = 2000, dtype: str = "float32", seed: int = 0, progress: bool = True,
+               liggghts_dump: str | None = None) -> dict:
+    """Time `steps` steps of the settled column; returns the JSON-able result.
+
+    With `liggghts_dump`, the column is the one LIGGGHTS settled (shared/peers/liggghts), so both
+    codes step the same grains; otherwise jaxdem prepares (and caches) its own.
+    """
+    if liggghts_dump:
+        x, r = read_liggghts_dump(liggghts_dump)
+        keep = (np.hypot(x[:, 0], x[:, 1]) < 7.0e-3 - 0.9 * r) & (x[:, 2] > 0.9 * r)
+        x, r = x[keep], r[keep]
+    else:
+        x, r = settled_column(n, seed, progress)
     from .walls import make_walls
 
     dt_ = jnp.float32 if dtype == "float32" else jnp.float64
@@ -89,4 +111,5 @@ def bench_main(n: int = 32000, steps: int = 2000, dtype: str = "float32", seed: 
         "pairs_per_grain": float(state.pairs.count) / state.n,
         "rebuilds_in_timed_run": int(state.pairs.rebuilds),
         "kinetic_energy_J": float(kinetic_energy(state, params)),
+        "source": liggghts_dump or "jaxdem settled column",
     }

@@ -15,7 +15,7 @@ from .contact import capillary as _cap
 from .contact.geometry import sphere_sphere
 from .contact.mixing import mix_particle_particle, mix_particle_wall, sphere_inertia, sphere_mass
 from .contact.model import evaluate
-from .walls import wall_geometry
+from .walls import wall_geometry_entries
 
 __all__ = ["ForceResult", "compute_forces"]
 
@@ -48,21 +48,24 @@ def compute_forces(state, params, config, dt) -> ForceResult:
     N = state.n
     x, v, w, r = state.position, state.velocity, state.angular_velocity, state.radius
     m = sphere_mass(r, params.density)
+    # One row gather per side instead of one per field: gathers dominate on CPU.
+    packed = jnp.concatenate([x, v, w, r[:, None], m[:, None]], axis=1)
     pl = state.pairs
     valid = pl.i < N
     ii = jnp.where(valid, pl.i, 0)
     jj = jnp.where(valid, pl.j, 0)
-    r1, r2 = r[ii], r[jj]
-    geom = sphere_sphere(x[ii], v[ii], w[ii], r1, x[jj], v[jj], w[jj], r2)
-    mix = mix_particle_particle(r1, m[ii], r2, m[jj], params)
+    a, b = packed[ii], packed[jj]
+    r1, r2 = a[:, 9], b[:, 9]
+    geom = sphere_sphere(a[:, 0:3], a[:, 3:6], a[:, 6:9], r1, b[:, 0:3], b[:, 3:6], b[:, 6:9], r2)
+    mix = mix_particle_particle(r1, a[:, 10], r2, b[:, 10], params)
     cap_fn = None
     if config.capillary:
         def cap_fn(g):
             return _cap.capillary_force(-g.overlap, r1, r2, surface_tension=params.surface_tension,
                                         contact_angle=params.contact_angle, vol=params.VOL)
     res = evaluate(geom, mix, state.pair_history, dt, rolling=config.rolling, capillary_fn=cap_fn, valid=valid)
-    force = jax.ops.segment_sum(jnp.concatenate([res.force, -res.force]), jnp.concatenate([ii, jj]), N)
-    torque = jax.ops.segment_sum(jnp.concatenate([res.torque1, res.torque2]), jnp.concatenate([ii, jj]), N)
+    ft = jnp.concatenate([jnp.concatenate([res.force, res.torque1], 1), jnp.concatenate([-res.force, res.torque2], 1)])
+    acc = jax.ops.segment_sum(ft, jnp.concatenate([ii, jj]), N)
     contact = valid & (geom.overlap > 0)
     ratio = jnp.max(jnp.where(contact, geom.overlap / jnp.minimum(r1, r2), 0.0), initial=0.0)
     n_contacts = jnp.sum(contact)
@@ -71,17 +74,22 @@ def compute_forces(state, params, config, dt) -> ForceResult:
     wall_history = state.wall_history
     wall_force = jnp.zeros((W, 3), x.dtype)
     if W:
-        wg, wvalid, _ = wall_geometry(x, v, w, r, state.walls)
-        wvalid = wvalid & state.active[:, None]
-        wmix = mix_particle_wall(r[:, None], m[:, None], params)
+        # Only the (particle, wall) entries within reach at the last rebuild are evaluated.
+        wvalid = pl.wall_p < N
+        pp = jnp.where(wvalid, pl.wall_p, 0)
+        c = packed[pp]
+        rw = c[:, 9]
+        wg, wok, _ = wall_geometry_entries(c[:, 0:3], c[:, 3:6], c[:, 6:9], rw, state.walls, pl.wall_w)
+        wvalid = wvalid & wok & state.active[pp]
+        wmix = mix_particle_wall(rw, c[:, 10], params)
         wres = evaluate(wg, wmix, state.wall_history, dt, rolling=config.rolling, valid=wvalid)
-        force = force + jnp.sum(wres.force, axis=1)
-        torque = torque + jnp.sum(wres.torque1, axis=1)
+        acc = acc + jax.ops.segment_sum(jnp.concatenate([wres.force, wres.torque1], 1), pp, N,
+                                        indices_are_sorted=True)
         wall_history = wres.history
-        wall_force = -jnp.sum(wres.force, axis=0)
+        wall_force = -jax.ops.segment_sum(wres.force, pl.wall_w, W)
         wcontact = wvalid & (wg.overlap > 0)
-        ratio = jnp.maximum(ratio, jnp.max(jnp.where(wcontact, wg.overlap / r[:, None], 0.0), initial=0.0))
-    return ForceResult(force=force, torque=torque, pair_history=res.history, wall_history=wall_history,
+        ratio = jnp.maximum(ratio, jnp.max(jnp.where(wcontact, wg.overlap / rw, 0.0), initial=0.0))
+    return ForceResult(force=acc[:, 0:3], torque=acc[:, 3:6], pair_history=res.history, wall_history=wall_history,
                        wall_force=wall_force, max_overlap_ratio=ratio, n_contacts=n_contacts)
 
 

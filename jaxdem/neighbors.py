@@ -31,6 +31,7 @@ class NeighborSpec:
       skin: Verlet skin [m]; the list is rebuilt when a grain moved more than skin/2.
       pair_capacity: Capacity of the per-pair list (static).
       candidate_capacity: Capacity of jax-md's candidate list, or 0 for jax-md's own choice.
+      wall_capacity: Capacity of the (particle, wall) candidate list (static).
     """
 
     box_lo: tuple
@@ -40,6 +41,7 @@ class NeighborSpec:
     skin: float
     pair_capacity: int
     candidate_capacity: int = 0
+    wall_capacity: int = 0
 
     @property
     def cutoff(self) -> float:
@@ -58,6 +60,10 @@ class PairList:
       overflow: True if the pair list or jax-md's candidate/cell buffers overflowed.
       rebuilds: Number of rebuilds since allocation.
       candidates: jax-md NeighborList (OrderedSparse) used to rebuild.
+      wall_p, wall_w: (particle, global wall index) candidates, sorted, padded with (N, 0),
+        (wall_capacity,) int32: walls are contacted only by grains within reach at the build.
+      wall_count: Number of valid wall entries.
+      wall_reference: `Walls` at the last build (a moving wall triggers a rebuild too).
     """
 
     i: jax.Array
@@ -67,6 +73,10 @@ class PairList:
     overflow: jax.Array
     rebuilds: jax.Array
     candidates: Any
+    wall_p: jax.Array
+    wall_w: jax.Array
+    wall_count: jax.Array
+    wall_reference: Any
 
 
 @functools.lru_cache(maxsize=32)
@@ -115,6 +125,39 @@ def _compact(candidates, position, radius, active, spec: NeighborSpec, capacity:
     return out_i, out_j, count
 
 
+def _compact_walls(position, radius, active, walls, spec: NeighborSpec, capacity: int):
+    from .walls import wall_geometry
+
+    N = position.shape[0]
+    W = sum(walls.counts)
+    if W == 0:
+        z = jnp.zeros((capacity,), jnp.int32)
+        return z + N, z, jnp.zeros((), jnp.int32)
+    zeros = jnp.zeros_like(position)
+    geom, valid, _ = wall_geometry(position, zeros, zeros, radius, walls)
+    near = valid & (geom.overlap > -(spec.interaction_range + spec.skin)) & active[:, None]
+    near = near.reshape(-1)
+    p = jnp.repeat(jnp.arange(N, dtype=jnp.int32), W)
+    w = jnp.tile(jnp.arange(W, dtype=jnp.int32), N)
+    key = jnp.where(near, _wall_key(p, w, W), jnp.iinfo(jnp.int32).max if not jax.config.jax_enable_x64 else jnp.iinfo(jnp.int64).max)
+    count = jnp.sum(near)
+    order = jnp.argsort(key)
+    order = order[:capacity] if order.shape[0] >= capacity else order
+    sel = near[order]
+    out_p = jnp.where(sel, p[order], N).astype(jnp.int32)
+    out_w = jnp.where(sel, w[order], 0).astype(jnp.int32)
+    pad = capacity - out_p.shape[0]
+    if pad > 0:
+        out_p = jnp.concatenate([out_p, jnp.full((pad,), N, jnp.int32)])
+        out_w = jnp.concatenate([out_w, jnp.zeros((pad,), jnp.int32)])
+    return out_p, out_w, count.astype(jnp.int32)
+
+
+def _wall_key(p, w, W):
+    dt = jnp.int64 if jax.config.jax_enable_x64 else jnp.int32
+    return p.astype(dt) * max(W, 1) + w.astype(dt)
+
+
 def _pair_key(i, j, N):
     """Unique sortable key of the pair (i, j): i * (N + 1) + j (padding N sorts last)."""
     if jax.config.jax_enable_x64:
@@ -126,10 +169,14 @@ def _pair_key(i, j, N):
     return i.astype(jnp.int32) * (N + 1) + j.astype(jnp.int32)
 
 
-def allocate(position, radius, active, spec: NeighborSpec, capacity_factor: float = 1.2) -> tuple[PairList, NeighborSpec]:
+def allocate(position, radius, active, spec: NeighborSpec, walls=None, capacity_factor: float = 1.2,
+             min_pairs_per_particle: float = 4.0) -> tuple[PairList, NeighborSpec]:
     """Build a pair list on the host (outside jit), sizing its capacity from the current state.
 
-    Returns the list and the spec with the chosen capacities filled in.
+    The capacity is at least `min_pairs_per_particle` N (a dense random packing with the default
+    skin has about 4 list entries per grain), so a loose specimen that compacts does not force
+    a series of regrowths (each one recompiles). Returns the list and the spec with the chosen
+    capacities filled in.
     """
     position = jnp.asarray(position)
     fns = _neighbor_fns(dataclasses.replace(spec, pair_capacity=0, candidate_capacity=0))
@@ -139,33 +186,43 @@ def allocate(position, radius, active, spec: NeighborSpec, capacity_factor: floa
     if spec.candidate_capacity and spec.candidate_capacity > cand.idx.shape[1]:
         cand = fns.allocate(shifted, extra_capacity=int(math.ceil((spec.candidate_capacity - cand.idx.shape[1]) / max(1, position.shape[0]))))
     count = int(_compact(cand, position, radius, active, spec, max(1, cand.idx.shape[1]))[2])
-    cap = max(int(spec.pair_capacity), int(count * capacity_factor) + 64)
-    spec = dataclasses.replace(spec, pair_capacity=cap, candidate_capacity=int(cand.idx.shape[1]))
+    n = position.shape[0]
+    cap = max(int(spec.pair_capacity), int(count * capacity_factor) + 64,
+              min(int(min_pairs_per_particle * n), n * (n - 1) // 2 + 1))
+    if walls is None:
+        from .walls import make_walls
+        walls = jax.tree_util.tree_map(lambda a: jnp.asarray(a, position.dtype), make_walls())
+    W = sum(walls.counts)
+    wcount = int(_compact_walls(position, radius, active, walls, spec, max(1, n * W))[2]) if W else 0
+    # Grains arriving at a wall (a settling column) fill it; leave room for a full layer.
+    wcap = max(int(spec.wall_capacity), int(wcount * capacity_factor) + 64, min(n * W, int(0.25 * n * W) + 64)) if W else 1
+    spec = dataclasses.replace(spec, pair_capacity=cap, candidate_capacity=int(cand.idx.shape[1]), wall_capacity=wcap)
     i, j, count = _compact(cand, position, radius, active, spec, cap)
-    overflow = jnp.asarray(bool(cand.did_buffer_overflow) or int(count) > cap)
+    wp, ww, wc = _compact_walls(position, radius, active, walls, spec, wcap)
+    overflow = jnp.asarray(bool(cand.did_buffer_overflow) or int(count) > cap or int(wc) > wcap)
     pl = PairList(i=i, j=j, count=count.astype(jnp.int32), reference_position=position, overflow=overflow,
-                  rebuilds=jnp.zeros((), jnp.int32), candidates=cand)
+                  rebuilds=jnp.zeros((), jnp.int32), candidates=cand, wall_p=wp, wall_w=ww, wall_count=wc,
+                  wall_reference=walls)
     return pl, spec
 
 
-def rebuild(pairs: PairList, position, radius, active, spec: NeighborSpec) -> PairList:
+def rebuild(pairs: PairList, position, radius, active, walls, spec: NeighborSpec) -> PairList:
     """Rebuild the list now (traceable)."""
     shifted = _shifted(position, active, spec)
     forced = pairs.candidates.set(reference_position=jnp.full_like(shifted, jnp.inf))
     cand = forced.update(shifted)
     i, j, count = _compact(cand, position, radius, active, spec, spec.pair_capacity)
-    overflow = pairs.overflow | jnp.asarray(cand.did_buffer_overflow, bool) | (count > spec.pair_capacity)
+    wp, ww, wc = _compact_walls(position, radius, active, walls, spec, spec.wall_capacity)
+    overflow = (pairs.overflow | jnp.asarray(cand.did_buffer_overflow, bool) | (count > spec.pair_capacity)
+                | (wc > spec.wall_capacity))
     return PairList(i=i, j=j, count=count.astype(jnp.int32), reference_position=position, overflow=overflow,
-                    rebuilds=pairs.rebuilds + 1, candidates=cand)
+                    rebuilds=pairs.rebuilds + 1, candidates=cand, wall_p=wp, wall_w=ww, wall_count=wc,
+                    wall_reference=walls)
 
 
-def remap_history(old: PairList, new: PairList, history: dict, n_particles: int) -> dict:
-    """Carry per-pair history from `old` to `new`: same (i, j) keeps its values, new pairs get 0."""
-    N = n_particles
-    old_key = _pair_key(old.i, old.j, N)
-    new_key = _pair_key(new.i, new.j, N)
+def _remap(old_key, new_key, new_valid, history):
     pos = jnp.clip(jnp.searchsorted(old_key, new_key), 0, old_key.shape[0] - 1)
-    found = (old_key[pos] == new_key) & (new.i < N)
+    found = (old_key[pos] == new_key) & new_valid
 
     def take(h):
         g = h[pos]
@@ -174,24 +231,47 @@ def remap_history(old: PairList, new: PairList, history: dict, n_particles: int)
     return jax.tree_util.tree_map(take, history)
 
 
-def needs_rebuild(pairs: PairList, position, spec: NeighborSpec):
-    """True when some grain moved more than skin/2 since the last build."""
+def remap_history(old: PairList, new: PairList, history: dict, n_particles: int) -> dict:
+    """Carry per-pair history from `old` to `new`: same (i, j) keeps its values, new pairs get 0."""
+    N = n_particles
+    return _remap(_pair_key(old.i, old.j, N), _pair_key(new.i, new.j, N), new.i < N, history)
+
+
+def remap_wall_history(old: PairList, new: PairList, history: dict, n_particles: int, n_walls: int) -> dict:
+    """Carry per-(particle, wall) history from `old` to `new` by key."""
+    N = n_particles
+    return _remap(_wall_key(old.wall_p, old.wall_w, n_walls), _wall_key(new.wall_p, new.wall_w, n_walls),
+                  new.wall_p < N, history)
+
+
+def needs_rebuild(pairs: PairList, position, spec: NeighborSpec, walls=None):
+    """True when some grain (or wall) moved more than skin/2 since the last build."""
     d = position - pairs.reference_position
-    return jnp.max(jnp.sum(d * d, axis=-1)) > (0.5 * spec.skin) ** 2
+    d2 = jnp.max(jnp.sum(d * d, axis=-1))
+    if walls is not None:
+        from .walls import wall_displacement2
+        d2 = jnp.maximum(d2, wall_displacement2(walls, pairs.wall_reference))
+    return d2 > (0.5 * spec.skin) ** 2
 
 
-def maybe_rebuild(pairs: PairList, history: dict, position, radius, active, spec: NeighborSpec, force=None):
-    """Rebuild when needed (or when `force` is True) and remap the history; traceable."""
-    need = needs_rebuild(pairs, position, spec)
+def maybe_rebuild(pairs: PairList, history: dict, wall_history: dict, position, radius, active, walls,
+                  spec: NeighborSpec, force=None):
+    """Rebuild when needed (or when `force` is True) and remap both histories; traceable.
+
+    Returns (pairs, pair history, wall history).
+    """
+    need = needs_rebuild(pairs, position, spec, walls)
     if force is not None:
         need = need | force
+    N = position.shape[0]
+    W = sum(walls.counts)
 
     def do(args):
-        p, h = args
-        new = rebuild(p, position, radius, active, spec)
-        return new, remap_history(p, new, h, position.shape[0])
+        p, h, wh = args
+        new = rebuild(p, position, radius, active, walls, spec)
+        return new, remap_history(p, new, h, N), remap_wall_history(p, new, wh, N, W)
 
-    return jax.lax.cond(need, do, lambda a: a, (pairs, history))
+    return jax.lax.cond(need, do, lambda a: a, (pairs, history, wall_history))
 
 
 def brute_force_pairs(position, radius, reach_extra: float) -> set:

@@ -29,7 +29,7 @@ from .state import Config, State, Status
 from .walls import advance_walls
 
 __all__ = ["SimulationError", "default_time_step", "critical_time_step", "resolve_params", "step", "rollout",
-           "run", "kinetic_energy", "grow_capacity"]
+           "advance", "run", "kinetic_energy", "grow_capacity"]
 
 
 class SimulationError(RuntimeError):
@@ -104,9 +104,9 @@ def step(state: State, params: Params, config: Config, force_rebuild=None) -> St
     """Advance one time step (traceable; `config` static)."""
     spec = config.neighbors
     dt = params.dt
-    pairs, hist = _nb.maybe_rebuild(state.pairs, state.pair_history, state.position, state.radius,
-                                    state.active, spec, force=force_rebuild)
-    state = state.replace(pairs=pairs, pair_history=hist)
+    pairs, hist, whist = _nb.maybe_rebuild(state.pairs, state.pair_history, state.wall_history, state.position,
+                                           state.radius, state.active, state.walls, spec, force=force_rebuild)
+    state = state.replace(pairs=pairs, pair_history=hist, wall_history=whist)
     fr = compute_forces(state, params, config, dt)
     m, inertia = particle_mass_inertia(state.radius, params)
     x, v, w = leapfrog(state.position, state.velocity, state.angular_velocity, fr.force, fr.torque, m, inertia,
@@ -139,16 +139,29 @@ def rollout(state: State, params: Params, config: Config, n_steps: int) -> State
     return state
 
 
+@functools.partial(jax.jit, static_argnames=("config",))
+def advance(state: State, params: Params, config: Config, n_steps) -> State:
+    """`n_steps` steps with a traced step count (one compilation serves every chunk length).
+
+    A `lax.fori_loop` with dynamic bounds: forward-mode differentiable; for reverse mode use
+    `rollout`, whose `lax.scan` has a static length.
+    """
+    return jax.lax.fori_loop(0, n_steps, lambda _, s: step(s, params, config), state)
+
+
 def grow_capacity(state: State, config: Config, factor: float = 1.6) -> tuple[State, Config]:
     """Re-allocate the pair list with a larger capacity, carrying the history over (host)."""
     spec = config.neighbors
     spec = dataclasses.replace(spec, pair_capacity=int(spec.pair_capacity * factor) + 64,
-                               candidate_capacity=int(spec.candidate_capacity * factor) + 64)
-    new_pairs, spec = _nb.allocate(state.position, state.radius, state.active, spec, capacity_factor=factor)
+                               candidate_capacity=int(spec.candidate_capacity * factor) + 64,
+                               wall_capacity=int(spec.wall_capacity * factor) + 64)
+    new_pairs, spec = _nb.allocate(state.position, state.radius, state.active, spec, walls=state.walls,
+                                   capacity_factor=factor)
     hist = _nb.remap_history(state.pairs, new_pairs, state.pair_history, state.n)
-    hist = jax.tree_util.tree_map(lambda h: jnp.asarray(h), hist)
+    whist = _nb.remap_wall_history(state.pairs, new_pairs, state.wall_history, state.n, sum(state.walls.counts))
     new_pairs = dataclasses.replace(new_pairs, overflow=jnp.asarray(False))
-    return state.replace(pairs=new_pairs, pair_history=hist), dataclasses.replace(config, neighbors=spec)
+    return (state.replace(pairs=new_pairs, pair_history=hist, wall_history=whist),
+            dataclasses.replace(config, neighbors=spec))
 
 
 class _Progress:
@@ -198,7 +211,7 @@ def run(state: State, params: Params, config: Config, n_steps: int, *, chunk: in
     while done < n_steps:
         k = min(chunk, n_steps - done)
         t0 = _time.perf_counter()
-        new = rollout(state, params, config, k)
+        new = advance(state, params, config, jnp.asarray(k, jnp.int32))
         bits = int(new.status)
         t_compute += _time.perf_counter() - t0
         if bits & Status.NEIGHBOR_OVERFLOW:

@@ -72,7 +72,8 @@ class State:
       walls: `Walls` (positions move with their velocities).
       pairs: `PairList` of candidate contacts.
       pair_history: Per-pair history dict, leading shape (capacity,).
-      wall_history: Per-(particle, wall) history dict, leading shape (N, W).
+      wall_history: Per-(particle, wall) history dict, leading shape (wall capacity,), keyed by
+        the entries (pairs.wall_p, pairs.wall_w).
       wall_force: Force of the particles on each wall [N], shape (W, 3) (last step).
       time: Simulated time [s]. step: Step counter. status: `Status` bits.
     """
@@ -155,6 +156,7 @@ def make_state(position, radius, *, velocity=None, angular_velocity=None, walls:
             raise ValueError(f"Field '{name}' [{unit}] has non-finite values")
     if walls is None:
         walls = make_walls(dtype=dt)
+    walls = jax.tree_util.tree_map(lambda a: jnp.asarray(a, dt), walls)
     rmax = float(r.max())
     if box_lo is None:
         box_lo = tuple((x.min(0) - 4 * rmax).tolist())
@@ -192,12 +194,12 @@ def make_state(position, radius, *, velocity=None, angular_velocity=None, walls:
                 f"(tolerance {wall_overlap_tolerance}); move it out of the wall before starting")
     spec = _nb.NeighborSpec(box_lo=box_lo, box_hi=box_hi, r_max=rmax, interaction_range=float(interaction_range),
                             skin=float(skin), pair_capacity=0)
-    pairs, spec = _nb.allocate(xj, rj, active, spec)
+    pairs, spec = _nb.allocate(xj, rj, active, spec, walls=walls)
     config = Config(neighbors=spec, rolling=rolling, rotation=rotation, capillary=capillary, dtype=dtype)
     state = State(
         position=xj, velocity=vj, angular_velocity=wj, radius=rj, active=active, walls=walls,
         pairs=pairs, pair_history=zero_history((spec.pair_capacity,), dt),
-        wall_history=zero_history((N, W), dt), wall_force=jnp.zeros((W, 3), dt),
+        wall_history=zero_history((spec.wall_capacity,), dt), wall_force=jnp.zeros((W, 3), dt),
         time=jnp.zeros((), dt), step=jnp.zeros((), jnp.int32), status=jnp.zeros((), jnp.int32),
     )
     return state, config

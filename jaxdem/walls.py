@@ -60,10 +60,12 @@ def _arr(x, shape, dtype, name):
     a = np.asarray(x, dtype=float).reshape(shape) if x is not None else np.zeros(shape)
     if not np.all(np.isfinite(a)):
         raise ValueError(f"Wall field '{name}' must be finite, got {a.tolist()}")
-    return jnp.asarray(a, dtype)
+    # Kept in float64 numpy until `make_state` casts to the run's dtype, so unit normals built in
+    # a float32 session are not rounded before a float64 run uses them.
+    return a if dtype is None else jnp.asarray(a, dtype)
 
 
-def make_walls(planes=(), cylinders=(), triangles=None, triangle_velocity=None, dtype=jnp.float32) -> Walls:
+def make_walls(planes=(), cylinders=(), triangles=None, triangle_velocity=None, dtype=None) -> Walls:
     """Build `Walls` from plain descriptions (validated eagerly).
 
     Args:
@@ -72,7 +74,7 @@ def make_walls(planes=(), cylinders=(), triangles=None, triangle_velocity=None, 
         inside (bool, default True), velocity [m/s] (3,) optional}.
       triangles: Optional array of triangle corners [m], (T, 3, 3).
       triangle_velocity: Optional corner velocities [m/s], (T, 3, 3).
-      dtype: Floating dtype.
+      dtype: Floating dtype, or None (default) to keep float64 numpy arrays until `make_state`.
     """
     pp, pn, pv = [], [], []
     for k, p in enumerate(planes):
@@ -246,3 +248,52 @@ def wall_geometry(x, v, w, r, walls: Walls):
     # A centre more than one radius behind a surface has passed through it: no contact.
     valid = dist > -rb
     return geom, valid, wts
+
+
+def wall_geometry_entries(x, v, w, r, walls: Walls, widx):
+    """Contact geometry for a list of (particle, wall) entries.
+
+    Args: x, v, w: (E, 3) centre [m], velocity [m/s], angular velocity [rad/s] of each entry's
+      particle; r: (E,) radii [m]; widx: (E,) global wall index (planes, then cylinders, then
+      triangles).
+
+    Returns:
+      (ContactGeometry with leading shape (E,), valid mask (E,), triangle weights (E, 3) or None).
+    """
+    P, C, T = walls.counts
+    pts, nrm, dst, vel, kinds = [], [], [], [], []
+    if P:
+        k = jnp.clip(widx, 0, P - 1)
+        p, n, d = plane_closest(x, walls.plane_point[k], walls.plane_normal[k])
+        pts.append(p); nrm.append(n); dst.append(d); vel.append(walls.plane_velocity[k]); kinds.append(widx < P)
+    if C:
+        k = jnp.clip(widx - P, 0, C - 1)
+        p, n, d = cylinder_closest(x, walls.cyl_base[k], walls.cyl_axis[k], walls.cyl_radius[k],
+                                   walls.cyl_length[k], walls.cyl_side[k])
+        pts.append(p); nrm.append(n); dst.append(d); vel.append(walls.cyl_velocity[k])
+        kinds.append((widx >= P) & (widx < P + C))
+    wts = None
+    if T:
+        k = jnp.clip(widx - P - C, 0, T - 1)
+        p, n, d, wts = triangle_closest(x, walls.tri_vertices[k])
+        pts.append(p); nrm.append(n); dst.append(d)
+        vel.append(jnp.sum(wts[..., None] * walls.tri_velocity[k], axis=-2)); kinds.append(widx >= P + C)
+    point, normal, dist, vpt = pts[0], nrm[0], dst[0], vel[0]
+    for q in range(1, len(pts)):
+        sel = kinds[q]
+        point = jnp.where(sel[:, None], pts[q], point)
+        normal = jnp.where(sel[:, None], nrm[q], normal)
+        dist = jnp.where(sel, dst[q], dist)
+        vpt = jnp.where(sel[:, None], vel[q], vpt)
+    geom = _geometry.sphere_point(x, v, w, r, point, vpt, normal, dist)
+    return geom, dist > -r, wts
+
+
+def wall_displacement2(a: Walls, b: Walls):
+    """Largest squared displacement [m^2] of any wall between two snapshots."""
+    out = jnp.zeros((), a.plane_point.dtype)
+    for u, q in ((a.plane_point, b.plane_point), (a.cyl_base, b.cyl_base), (a.tri_vertices, b.tri_vertices)):
+        if u.size:
+            d = (u - q).reshape(-1, 3)
+            out = jnp.maximum(out, jnp.max(jnp.sum(d * d, axis=-1)))
+    return out

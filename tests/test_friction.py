@@ -1,0 +1,78 @@
+"""Sliding and rolling on an incline against the Coulomb and rolling-resistance closed forms."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxdem import simulate
+from jaxdem.params import make_params
+from jaxdem.state import make_state
+
+from helpers import BOX, incline
+
+R = 2e-4
+
+
+def _on_incline(beta_deg, steps, rotation, **params):
+    # float64: the static overlap of a 0.2 mm grain, m g / Kn = 1e-11 m, is below the float32
+    # resolution of its position (1.5e-11 m at 0.2 mm); in float32 the contact chatters and the
+    # tangential history is lost at each micro-separation (see the engine issue's note).
+    with jax.enable_x64(True):
+        return _on_incline64(beta_deg, steps, rotation, **params)
+
+
+def _on_incline64(beta_deg, steps, rotation, **params):
+    walls, n = incline(beta_deg)
+    p = make_params(jnp.float64, **params)
+    m = 4 / 3 * math.pi * R**3 * float(p.density)
+    kn = float(p.bulk_modulus()) * R * float(p.NORMK)
+    # Start at the static overlap so the normal transient is small.
+    d0 = m * 9.81 * math.cos(math.radians(beta_deg)) / kn
+    x0 = n * (R - d0)
+    state, config = make_state([x0], [R], walls=walls, rotation=rotation, dtype="float64", **BOX)
+    p = simulate.resolve_params(p, state.radius)
+    s1 = simulate.rollout(state, p, config, steps // 2)
+    s2 = simulate.rollout(s1, p, config, steps // 2)
+    t_dir = np.array([math.cos(math.radians(beta_deg)), 0.0, -math.sin(math.radians(beta_deg))])  # down-slope
+    v1 = float(np.asarray(s1.velocity[0]) @ t_dir)
+    v2 = float(np.asarray(s2.velocity[0]) @ t_dir)
+    dt = float(p.dt)
+    return v1, v2, (v2 - v1) / (dt * (steps // 2)), s2
+
+
+@pytest.mark.parametrize("beta", [15.0, 22.0])
+def test_block_sticks_below_static_angle(beta):
+    # frics = 0.5 -> atan = 26.57 deg; rotation locked so the sphere behaves as a block. Gravity
+    # is switched on at t = 0, so the tangential spring overshoots the static load: 4.6 % for
+    # TDAMP = 0.7 in continuous time, about 12 % at the default dt (the dashpot sees the
+    # half-step velocity). Within that margin of the limit the overshoot starts a (correct) slip.
+    v1, v2, a, _ = _on_incline(beta, 4000, False, frics=0.5, fricd=0.3)
+    assert abs(v2) < 1e-5 and abs(a) < 0.02, (v1, v2, a)
+
+
+def test_block_slides_above_static_angle_with_dynamic_friction():
+    beta = 30.0
+    v1, v2, a, _ = _on_incline(beta, 6000, False, frics=0.5, fricd=0.3)
+    b = math.radians(beta)
+    expected = 9.81 * (math.sin(b) - 0.3 * math.cos(b))
+    assert a == pytest.approx(expected, rel=0.01), (a, expected)
+
+
+def test_sphere_with_rolling_resistance_holds_below_atan_fricr():
+    # fricr = 0.1 -> hold angle atan(0.1) = 5.71 deg; high sliding friction so it cannot slip.
+    v1, v2, a, s = _on_incline(4.0, 8000, True, fricr=0.1, frics=0.9, fricd=0.9)
+    assert abs(v2) < 1e-5, (v1, v2)
+    assert abs(float(s.angular_velocity[0, 1])) < 0.05  # no spin-up, no oscillation
+
+
+def test_sphere_rolls_above_atan_fricr_with_analytic_acceleration():
+    beta = 10.0
+    v1, v2, a, s = _on_incline(beta, 8000, True, fricr=0.1, frics=0.9, fricd=0.9)
+    b = math.radians(beta)
+    expected = 5.0 / 7.0 * 9.81 * (math.sin(b) - 0.1 * math.cos(b))
+    assert a == pytest.approx(expected, rel=0.02), (a, expected)
+    # Rolling without slipping: v = w r.
+    assert abs(float(s.angular_velocity[0, 1])) * R == pytest.approx(abs(v2), rel=0.02)
