@@ -151,8 +151,9 @@ _DEFAULTS: dict[str, Any] = {
     "rdamp": 0.3,
     "NORMK": 0.01,
     "SHEARK": 2.0 / 7.0,
-    # LS-DYNA's 0.9 is unstable with NDAMP = 0.7 under central differences (spec PHYSICS 5).
-    "TSSFAC": 0.15,
+    # LS-DYNA's 0.9 is unstable with NDAMP = 0.7 under central differences (spec PHYSICS 5);
+    # 0.1 in eq. (5) is 0.14 sqrt(m*/Kn), inside the spec's 0.1-0.2.
+    "TSSFAC": 0.1,
     "dt": float("nan"),
     "gravity": (0.0, 0.0, -9.81),
     "surface_tension": 0.072,

@@ -36,40 +36,45 @@ class SimulationError(RuntimeError):
     """A run stopped because its state became invalid (status bits say why)."""
 
 
-def _stiffest(radius, params: Params, wall: bool = True):
-    """min over contact kinds of m*/Kn [s^2] and the matching (m*, Kn) (host, numpy)."""
+def _contact_scales(radius, params: Params):
+    """(min m*/Kn over contact kinds [s^2], min m_light/Kn over particle pairs [s^2]) on the host.
+
+    Contact kinds are every pair of distinct radii (few sizes in practice; with many sizes the
+    extremes) and particle-wall. The second value is eq. (5)'s m/Kn with m the lighter particle.
+    """
     r = np.unique(np.asarray(radius, float))
+    rr = r if r.size <= 16 else np.array([r.min(), r.max()])
     rho = float(params.density)
     k = float(params.bulk_modulus())
     normk = float(params.NORMK)
-    m = 4.0 / 3.0 * math.pi * r**3 * rho
-    cands = []
-    # Every pair of distinct radii (few sizes in practice); with many sizes, the extremes suffice
-    # because m*/Kn is monotone in each radius for like materials.
-    rr = r if r.size <= 16 else np.array([r.min(), r.max()])
     mm = 4.0 / 3.0 * math.pi * rr**3 * rho
-    a = rr[:, None]; b = rr[None, :]
-    ma = mm[:, None]; mb = mm[None, :]
+    a, b = rr[:, None], rr[None, :]
+    ma, mb = mm[:, None], mm[None, :]
     kn = k * a * k * b / (k * a + k * b) * normk
-    meff = ma * mb / (ma + mb)
-    cands.append((meff / kn).min())
-    if wall:
-        cands.append((m / (k * r * normk)).min())
-    return float(min(cands))
+    pair = (ma * mb / (ma + mb) / kn).min()
+    wall = (mm / (k * rr * normk)).min()
+    eq5 = (np.minimum(ma, mb) / kn).min()
+    return float(min(pair, wall)), float(eq5)
 
 
 def default_time_step(radius, params: Params) -> float:
-    """Default time step [s]: eq. (5) with TSSFAC, dt = TSSFAC sqrt(m*/Kn) of the stiffest contact."""
-    return float(params.TSSFAC) * math.sqrt(_stiffest(radius, params))
+    """Default time step [s], Flores-Johnson et al. 2016 eq. (5): TSSFAC sqrt(m/Kn).
+
+    m is the lighter particle's mass and Kn the stiffness of eq. (4), minimised over the
+    particle pairs present. jaxdem's default TSSFAC = 0.1 gives 0.14 sqrt(m*/Kn); LS-DYNA's 0.9
+    exceeds the damped stability limit at NDAMP = 0.7 and is refused (spec PHYSICS 5).
+    """
+    return float(params.TSSFAC) * math.sqrt(_contact_scales(radius, params)[1])
 
 
 def critical_time_step(radius, params: Params) -> float:
     """Damped stability limit of one contact under central differences [s] (spec PHYSICS 5).
 
     dt_crit = (2/omega)(sqrt(1 + zeta^2) - zeta), omega = sqrt(Kn/m*), zeta = NDAMP, for the
-    stiffest contact; the tangential spring (Kt = SHEARK Kn with TDAMP) is checked as well.
+    stiffest contact (1.041 sqrt(m*/Kn) at zeta = 0.7, i.e. 0.736 sqrt(m/Kn) for an equal pair);
+    the tangential spring (Kt = SHEARK Kn with TDAMP) is checked as well.
     """
-    t = math.sqrt(_stiffest(radius, params))
+    t = math.sqrt(_contact_scales(radius, params)[0])
     zn = float(params.NDAMP)
     lim = 2.0 * t * (math.sqrt(1 + zn * zn) - zn)
     zt = float(params.TDAMP)
@@ -201,8 +206,8 @@ def run(state: State, params: Params, config: Config, n_steps: int, *, chunk: in
     """
     if n_steps < 0 or chunk < 1:
         raise ValueError(f"'n_steps' = {n_steps} must be >= 0 and 'chunk' = {chunk} >= 1")
-    if math.isnan(float(params.dt)):
-        params = resolve_params(params, state.radius)
+    # Validates every field and refuses an unstable dt before anything is compiled.
+    params = resolve_params(params, state.radius)
     prog = _Progress(n_steps, state.n, progress, label)
     done = 0
     regrows = 0

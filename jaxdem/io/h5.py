@@ -83,6 +83,8 @@ class TrajectoryWriter:
 
     def _append(self, name: str, value: np.ndarray) -> None:
         value = np.asarray(value)
+        if value.size == 0:
+            return  # e.g. wall_force of a run without walls
         if name not in self._f:
             ds = self._f.create_dataset(name, shape=(0,) + value.shape, maxshape=(None,) + value.shape,
                                         dtype=value.dtype, chunks=(1,) + value.shape)

@@ -1,0 +1,73 @@
+"""Output contract: incremental HDF5 with units, reader, summary, CLI."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from jaxdem.io import read_trajectory
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def test_trajectory_survives_a_crash(tmp_path):
+    path = tmp_path / "t.h5"
+    code = textwrap.dedent(f"""
+        import os
+        from jaxdem import simulate
+        from jaxdem.io import TrajectoryWriter
+        from jaxdem.params import make_params
+        from jaxdem.state import make_state
+        s, c = make_state([[0, 0, 1e-3]], [1e-4], box_lo=(-1e-2,)*3, box_hi=(1e-2,)*3)
+        p = simulate.resolve_params(make_params(), s.radius)
+        w = TrajectoryWriter({str(path)!r}, c, p)
+        w.append(s)
+        for _ in range(2):
+            s = simulate.rollout(s, p, c, 10)
+            w.append(s)
+        os._exit(1)  # crash without closing the file
+    """)
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT)
+    assert r.returncode == 1
+    t = read_trajectory(str(path))
+    assert t["position"].shape == (3, 1, 3)
+    assert t["units"]["position"] == "m" and t["units"]["velocity"] == "m/s" and t["units"]["time"] == "s"
+    assert t["params"]["fricr"] == pytest.approx(0.1)
+    assert t["time"][-1] > t["time"][0]
+    assert os.path.exists(tmp_path / "t.xdmf")
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "jaxdem.cli", *args], cwd=ROOT, capture_output=True, text=True)
+
+
+def test_cli_run_column_writes_contract(tmp_path):
+    out = tmp_path / "col"
+    r = _cli("run", "column", "--scale", "small", "--set", "max_time=0.002", "--set", "n_particles=150",
+             "--set", "fricr=0.2", "--seed", "3", "--out", str(out), "--quiet")
+    assert r.returncode == 0, r.stderr
+    s = json.load(open(out / "summary.json"))
+    for k in ("particle_count", "time_step_s", "column_height_mm", "wall_time_s", "particle_steps_per_s",
+              "parameters", "seed", "jaxdem_version", "coordination_number"):
+        assert k in s
+    assert s["particle_count"] == 150 and s["seed"] == 3 and s["parameters"]["fricr"] == pytest.approx(0.2)
+    t = read_trajectory(str(out / "trajectory.h5"))
+    assert t["position"].shape[1:] == (150, 3) and t["position"].shape[0] >= 2
+    assert (out / "side_view.png").stat().st_size > 1000
+
+
+def test_cli_unknown_parameter_is_an_error(tmp_path):
+    r = _cli("run", "column", "--set", "fricx=0.2", "--out", str(tmp_path / "x"))
+    assert r.returncode == 2 and "fricx" in r.stderr
+    assert not (tmp_path / "x" / "summary.json").exists()
+
+
+def test_cli_help_lists_parameters_with_units():
+    r = _cli("run", "--help")
+    assert r.returncode == 0
+    for k in ("fricr", "fricd", "NDAMP", "[Pa]", "[m/s^2]", "tube_diameter"):
+        assert k in r.stdout

@@ -1,0 +1,134 @@
+"""Neighbour list vs brute force; history across rebuilds; overflow regrowth; lost grains."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxdem import neighbors, simulate
+from jaxdem.params import make_params
+from jaxdem.state import make_state
+from jaxdem.walls import make_walls
+
+
+def _random_packing(n=400, seed=1):
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(-1.5e-3, 1.5e-3, (n, 3))
+    r = rng.choice([0.13e-3, 0.18e-3, 0.23e-3], n)
+    return x, r
+
+
+def test_pair_list_matches_brute_force():
+    x, r = _random_packing()
+    state, config = make_state(x, r, box_lo=(-2e-3,) * 3, box_hi=(2e-3,) * 3)
+    spec = config.neighbors
+    got = {(int(i), int(j)) for i, j in zip(np.asarray(state.pairs.i), np.asarray(state.pairs.j)) if i < len(r)}
+    want = neighbors.brute_force_pairs(np.asarray(state.position), np.asarray(state.radius), spec.skin)
+    # Ignore pairs within float32 round-off of the reach.
+    d = lambda p: np.linalg.norm(x[p[0]] - x[p[1]]) - (r[p[0]] + r[p[1]] + spec.skin)
+    sym = {p for p in got ^ want if abs(d(p)) > 1e-9}
+    assert not sym and len(want) > 100
+    assert int(state.pairs.count) == len(got)
+    # Sorted by (i, j), so a history remap is a binary search.
+    keys = np.asarray(state.pairs.i).astype(np.int64) * (len(r) + 1) + np.asarray(state.pairs.j)
+    assert np.all(np.diff(keys) >= 0)
+
+
+def test_rebuilt_list_matches_brute_force_after_motion():
+    from jaxdem.scenarios import column
+    state, config, p, _ = column.build("small", n_particles=300, drop_velocity=1.0)
+    s, config, info = simulate.run(state, p, config, 15000, chunk=5000, progress=False)
+    assert int(s.pairs.rebuilds) > 0
+    # Every touching pair must be in the list (the skin guarantees it between rebuilds).
+    xs, rs = np.asarray(s.position, float), np.asarray(s.radius, float)
+    act = np.asarray(s.active)
+    touching = {q for q in neighbors.brute_force_pairs(xs, rs, 0.0) if act[q[0]] and act[q[1]]}
+    assert len(touching) > 20
+    got = {(int(i), int(j)) for i, j in zip(np.asarray(s.pairs.i), np.asarray(s.pairs.j)) if i < len(rs)}
+    assert touching <= got
+
+
+def _sliding_pair(extra=()):
+    """Two grains pressed together and sheared, plus optional spectators."""
+    r = 2e-4
+    x = [[0.0, 0.0, 0.0], [0.0, 0.0, 2 * r * 0.9999]] + list(extra)
+    v = np.zeros((len(x), 3))
+    v[1] = (0.02, 0.0, -0.05)  # pressed together (for about 10 steps) and sheared
+    v[0] = (0.0, 0.0, 0.05)
+    state, config = make_state(x, [r] * len(x), velocity=v, box_lo=(-3e-3,) * 3, box_hi=(3e-3,) * 3)
+    p = simulate.resolve_params(make_params(gravity=(0, 0, 0), NDAMP=0.0, fric=0.6), state.radius)
+    return state, config, p
+
+
+def test_tangential_history_continuous_across_forced_rebuild():
+    extra = [[1e-3, 1e-3, 0.0], [-1e-3, 1e-3, 0.0], [1e-3, -1e-3, 0.5e-3]]
+    state, config, p = _sliding_pair(extra)
+    s = simulate.rollout(state, p, config, 4)  # spring loaded, contact still sticking
+    k = int(np.argmax((np.asarray(s.pairs.i) == 0) & (np.asarray(s.pairs.j) == 1)))
+    assert float(jnp.linalg.norm(s.pair_history["tangential"][k])) > 0
+    # Reference: no rebuild. Test: force a rebuild with the spectators' pairs moved around.
+    ref = simulate.step(s, p, config)
+    reb = simulate.step(s, p, config, force_rebuild=jnp.asarray(True))
+    assert int(reb.pairs.rebuilds) == int(s.pairs.rebuilds) + 1
+    np.testing.assert_allclose(np.asarray(reb.velocity), np.asarray(ref.velocity), rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(reb.angular_velocity), np.asarray(ref.angular_velocity), rtol=1e-6, atol=1e-9)
+    # The history really matters: dropping it changes the result (the test can fail).
+    wiped = s.replace(pair_history=jax.tree_util.tree_map(jnp.zeros_like, s.pair_history))
+    bad = simulate.step(wiped, p, config)
+    assert not np.allclose(np.asarray(bad.angular_velocity), np.asarray(ref.angular_velocity), rtol=1e-3)
+
+
+def test_history_remap_moves_entries_by_key():
+    state, config, p = _sliding_pair([[1e-3, 0, 0]])
+    old = state.pairs
+    hist = {"h": jnp.arange(old.i.shape[0], dtype=jnp.float32)}
+    N = state.n
+    # A new list with the same pairs in a different (re-sorted) capacity.
+    new, spec = neighbors.allocate(state.position, state.radius, state.active,
+                                   __import__("dataclasses").replace(config.neighbors, pair_capacity=old.i.shape[0] + 7),
+                                   walls=state.walls)
+    out = neighbors.remap_history(old, new, hist, N)["h"]
+    for q in range(new.i.shape[0]):
+        i, j = int(new.i[q]), int(new.j[q])
+        if i < N:
+            src = int(np.argmax((np.asarray(old.i) == i) & (np.asarray(old.j) == j)))
+            assert float(out[q]) == float(hist["h"][src])
+        else:
+            assert float(out[q]) == 0.0
+
+
+def test_overflow_regrows_and_matches_unconstrained_run():
+    x, r = _random_packing(n=200, seed=4)
+    x *= 0.6
+    state, config = make_state(x, r, box_lo=(-3e-3,) * 3, box_hi=(3e-3,) * 3,
+                               velocity=np.random.default_rng(1).normal(0, 0.3, x.shape))
+    p = simulate.resolve_params(make_params(gravity=(0, 0, 0)), state.radius)
+    ref, _, _ = simulate.run(state, p, config, 600, chunk=300, progress=False)
+    # Shrink the pair capacity below the need: the first chunk overflows and is re-run.
+    import dataclasses
+    small = dataclasses.replace(config.neighbors, pair_capacity=8)
+    pl, small = neighbors.allocate(state.position, state.radius, state.active, small, walls=state.walls,
+                                   min_pairs_per_particle=0.0)
+    small = dataclasses.replace(small, pair_capacity=8)
+    pl, small = neighbors.allocate(state.position, state.radius, state.active, small, walls=state.walls,
+                                   capacity_factor=0.0, min_pairs_per_particle=0.0)
+    from jaxdem.contact.model import zero_history
+    st2 = state.replace(pairs=pl, pair_history=zero_history((small.pair_capacity,), jnp.float32))
+    cfg2 = dataclasses.replace(config, neighbors=small)
+    assert bool(pl.overflow)
+    st2 = st2.replace(pairs=dataclasses.replace(pl, overflow=jnp.asarray(False)))
+    out, cfg_out, info = simulate.run(st2, p, cfg2, 600, chunk=300, progress=False)
+    assert info["regrows"] >= 1 and cfg_out.neighbors.pair_capacity > 8
+    np.testing.assert_allclose(np.asarray(out.position), np.asarray(ref.position), rtol=0, atol=1e-9)
+
+
+def test_grain_leaving_domain_is_reported_not_lost_silently():
+    walls = make_walls(planes=[dict(point=(0, 0, 0), normal=(0, 0, 1))])
+    state, config = make_state([[0, 0, 1e-3], [1e-3, 0, 1e-3]], [1e-4, 1e-4], velocity=[[0, 0, 0], [5.0, 0, 0]],
+                               walls=walls, box_lo=(-2e-3, -2e-3, -1e-3), box_hi=(2e-3, 2e-3, 3e-3))
+    p = simulate.resolve_params(make_params(), state.radius)
+    s, _, info = simulate.run(state, p, config, 5000, chunk=1000, progress=False)
+    assert info["lost_particles"] == 1
+    assert bool(s.active[0]) and not bool(s.active[1])

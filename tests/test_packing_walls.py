@@ -1,0 +1,78 @@
+"""Packing generation, wall geometry, measurement helpers."""
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxdem import measure, packing
+from jaxdem.walls import cylinder_closest, triangle_closest
+
+
+def test_sample_radii_number_fractions_and_seed():
+    r = packing.sample_radii(1000, "river_sand", seed=5)
+    d = np.round(2 * r * 1e3, 2)
+    assert (d == 0.26).sum() == 360 and (d == 0.36).sum() == 490 and (d == 0.46).sum() == 150
+    assert np.array_equal(r, packing.sample_radii(1000, "river_sand", seed=5))
+    assert not np.array_equal(r, packing.sample_radii(1000, "river_sand", seed=6))
+
+
+def test_paper_counts():
+    # 14 x 8 mm tube at packing 0.6 -> ~32,000 river-sand grains (the issue's slump size).
+    n = packing.estimate_count(math.pi * 7e-3**2 * 8e-3, "river_sand")
+    assert 30000 < n < 34000
+
+
+def test_loose_column_has_no_overlaps():
+    x, r = packing.loose_column(500, 3e-3, seed=2)
+    d = np.linalg.norm(x[:, None] - x[None], axis=-1) - (r[:, None] + r[None])
+    np.fill_diagonal(d, 1.0)
+    assert d.min() > 0
+    assert np.all(np.hypot(x[:, 0], x[:, 1]) + r < 3e-3) and np.all(x[:, 2] - r > 0)
+
+
+def test_cylinder_inside_and_rim():
+    one = jnp.array([1.0])
+    base, axis = jnp.zeros((1, 3)), jnp.array([[0.0, 0.0, 1.0]])
+    p, n, d = cylinder_closest(jnp.array([[0.8, 0.0, 0.5]]), base, axis, one, one, one)
+    assert float(d[0]) == pytest.approx(0.2) and np.allclose(np.asarray(n[0]), [-1, 0, 0])
+    # Below the tube's lower edge: closest point is the rim.
+    p, n, d = cylinder_closest(jnp.array([[0.9, 0.0, -0.1]]), base, axis, one, one, one)
+    assert float(d[0]) == pytest.approx(math.hypot(0.1, 0.1), rel=1e-5)
+    assert np.allclose(np.asarray(p[0]), [1.0, 0.0, 0.0], atol=1e-6)
+
+
+def test_triangle_closest_point_vs_sampling():
+    rng = np.random.default_rng(0)
+    tri = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.2, 0.9, 0.1]])
+    u, v = np.meshgrid(np.linspace(0, 1, 401), np.linspace(0, 1, 401))
+    m = u + v <= 1
+    samples = tri[0] + u[m][:, None] * (tri[1] - tri[0]) + v[m][:, None] * (tri[2] - tri[0])
+    for x in rng.uniform(-0.5, 1.5, (25, 3)):
+        p, n, d, w = triangle_closest(jnp.asarray(x), jnp.asarray(tri))
+        best = np.linalg.norm(samples - x, axis=1).min()
+        assert float(d) == pytest.approx(best, abs=4e-3)
+        assert float(jnp.sum(w)) == pytest.approx(1.0, abs=1e-6) and float(jnp.min(w)) >= -1e-6
+
+
+def _cone(angle_deg, H, R_top=0.0, n=20000, seed=0):
+    rng = np.random.default_rng(seed)
+    rho = np.sqrt(rng.uniform(0, 1, n)) * 0.02
+    th = rng.uniform(0, 2 * np.pi, n)
+    top = np.where(rho < R_top, H, H - (rho - R_top) * math.tan(math.radians(angle_deg)))
+    top = np.maximum(top, 0.0)
+    r = np.full(n, 1e-4)
+    return np.stack([rho * np.cos(th), rho * np.sin(th), top - r], 1), r
+
+
+@pytest.mark.parametrize("angle,R_top", [(21.3, 0.0), (30.0, 0.0), (23.1, 4e-3)])
+def test_angle_of_repose_on_known_shapes(angle, R_top):
+    x, r = _cone(angle, 7e-3, R_top)
+    c, h = measure.radial_profile(x, r, bin_width=0.5e-3)
+    a, window = measure.angle_of_repose(c, h)
+    assert a == pytest.approx(angle, abs=0.5)
+    # Mean of the 5 highest tops within 1 mm of the axis: exact on a flat top, biased low on a
+    # sharp apex by about tan(angle) times the sampling distance from the axis.
+    tol = 0.05e-3 if R_top > 0 else 0.3e-3
+    assert measure.pile_height(x, r) == pytest.approx(7e-3, abs=tol)
