@@ -81,6 +81,9 @@ def compute_forces(state, params, config, dt) -> ForceResult:
         rw = c[:, 9]
         wg, wok, _ = wall_geometry_entries(c[:, 0:3], c[:, 3:6], c[:, 6:9], rw, state.walls, pl.wall_w)
         wvalid = wvalid & wok & state.active[pp]
+        P, C, T = state.walls.counts
+        if T:
+            wvalid = _one_triangle_contact(wvalid, wg.overlap, pp, pl.wall_w, P + C, N)
         wmix = mix_particle_wall(rw, c[:, 10], params)
         wres = evaluate(wg, wmix, state.wall_history, dt, rolling=config.rolling, valid=wvalid)
         acc = acc + jax.ops.segment_sum(jnp.concatenate([wres.force, wres.torque1], 1), pp, N,
@@ -91,6 +94,23 @@ def compute_forces(state, params, config, dt) -> ForceResult:
         ratio = jnp.maximum(ratio, jnp.max(jnp.where(wcontact, wg.overlap / rw, 0.0), initial=0.0))
     return ForceResult(force=acc[:, 0:3], torque=acc[:, 3:6], pair_history=res.history, wall_history=wall_history,
                        wall_force=wall_force, max_overlap_ratio=ratio, n_contacts=n_contacts)
+
+
+def _one_triangle_contact(valid, overlap, p, w, first_tri, N):
+    """Keep, per particle, only its deepest triangle contact (lowest index on ties).
+
+    A grain on the seam of two triangles (or a vertex fan) touches each at the same closest
+    point; counting each would multiply the force. One contact per grain per surface is exact
+    for convex surfaces (plates, bar faces); a grain in a concave corner feels only the deeper face.
+    """
+    is_tri = valid & (w >= first_tri)
+    ov = jnp.where(is_tri, overlap, -jnp.inf)
+    best = jax.ops.segment_max(ov, p, N, indices_are_sorted=True)
+    cand = is_tri & (ov >= best[p])
+    big = jnp.iinfo(jnp.int32).max
+    first = jax.ops.segment_min(jnp.where(cand, w, big), p, N, indices_are_sorted=True)
+    keep = cand & (w == first[p])
+    return jnp.where(w >= first_tri, keep, valid)
 
 
 def particle_mass_inertia(radius, params):

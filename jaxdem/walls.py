@@ -297,3 +297,23 @@ def wall_displacement2(a: Walls, b: Walls):
             d = (u - q).reshape(-1, 3)
             out = jnp.maximum(out, jnp.max(jnp.sum(d * d, axis=-1)))
     return out
+
+
+def quads_to_triangles(vertices, quads):
+    """Split bilinear quad faces into triangles for the contact search.
+
+    Args:
+      vertices: Node coordinates [m], (V, 3). quads: node indices, (Q, 4), counter-clockwise.
+
+    Returns:
+      (triangles [m] (2Q, 3, 3), node indices of each triangle corner (2Q, 3)), so a contact's
+      barycentric weights hand its reaction to the quad's nodes (FEM coupling).
+    """
+    v = np.asarray(vertices, float)
+    q = np.asarray(quads, int)
+    if v.ndim != 2 or v.shape[1] != 3 or q.ndim != 2 or q.shape[1] != 4:
+        raise ValueError(f"vertices must be (V, 3) [m] and quads (Q, 4), got {v.shape} and {q.shape}")
+    if q.size and (q.min() < 0 or q.max() >= len(v)):
+        raise ValueError("quads index a vertex that does not exist")
+    nodes = np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]], axis=0)
+    return v[nodes], nodes

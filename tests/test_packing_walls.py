@@ -76,3 +76,26 @@ def test_angle_of_repose_on_known_shapes(angle, R_top):
     # sharp apex by about tan(angle) times the sampling distance from the axis.
     tol = 0.05e-3 if R_top > 0 else 0.3e-3
     assert measure.pile_height(x, r) == pytest.approx(7e-3, abs=tol)
+
+
+def test_sphere_bounces_on_triangle_plate_like_on_plane():
+    import jax
+    from jaxdem import simulate
+    from jaxdem.params import make_params
+    from jaxdem.state import make_state
+    from jaxdem.walls import make_walls, quads_to_triangles
+
+    L = 2e-3
+    tris, nodes = quads_to_triangles([[-L, -L, 0], [L, -L, 0], [L, L, 0], [-L, L, 0]], [[0, 1, 2, 3]])
+    r = 2e-4
+    out = []
+    for walls in (make_walls(planes=[dict(point=(0, 0, 0), normal=(0, 0, 1))]), make_walls(triangles=tris)):
+        # Hit the plate on the quad's diagonal (the seam between its two triangles).
+        s, c = make_state([[3e-4, 3e-4, r * 1.01]], [r], velocity=[[0.01, 0.0, -0.2]], walls=walls,
+                          box_lo=(-3e-3,) * 3, box_hi=(3e-3,) * 3)
+        p = simulate.resolve_params(make_params(gravity=(0.0, 0.0, 0.0)), s.radius)
+        s = simulate.rollout(s, p, c, 2000)
+        out.append((np.asarray(s.velocity[0]), np.asarray(s.angular_velocity[0])))
+    assert out[0][0][2] > 0.03  # it bounced
+    np.testing.assert_allclose(out[1][0], out[0][0], rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(out[1][1], out[0][1], rtol=1e-4, atol=1e-3)  # spin ~30 rad/s

@@ -1,0 +1,36 @@
+"""Derivatives of a rollout with respect to Params against central finite differences (float64)."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxdem import simulate
+from jaxdem.params import make_params
+from jaxdem.state import make_state
+
+from helpers import BOX, incline
+
+
+@pytest.mark.parametrize("name,value", [("fricd", 0.3), ("NDAMP", 0.5)])
+def test_forward_derivative_matches_central_differences(name, value):
+    with jax.enable_x64(True):
+        walls, n = incline(30.0)
+        R = 2e-4
+        x0 = n * R * 0.99999
+        # A sphere hits a 30 deg incline obliquely and slides down it (rotation locked).
+        state, config = make_state([x0 + n * 2e-6], [R], velocity=[[0.02, 0.0, -0.05]], walls=walls,
+                                   rotation=False, dtype="float64", **BOX)
+        p = simulate.resolve_params(make_params(jnp.float64, frics=0.5, fricd=0.3, NDAMP=0.5), state.radius)
+
+        def f(v):
+            s = simulate.rollout(state, p.replace(**{name: v}), config, 600)
+            return s.position[0, 0] + s.velocity[0, 0] * 1e-3
+
+        val, der = jax.jvp(f, (jnp.float64(value),), (jnp.float64(1.0),))
+        h = 1e-4 * max(abs(value), 1.0)
+        fd = (f(value + h) - f(value - h)) / (2 * h)
+        assert abs(float(der)) > 0
+        assert float(der) == pytest.approx(float(fd), rel=1e-3, abs=1e-12)
