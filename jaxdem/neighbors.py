@@ -32,6 +32,7 @@ class NeighborSpec:
       pair_capacity: Capacity of the per-pair list (static).
       candidate_capacity: Capacity of jax-md's candidate list, or 0 for jax-md's own choice.
       wall_capacity: Capacity of the (particle, wall) candidate list (static).
+      cell_extra_capacity: Extra per-cell slots of jax-md's cell list (grown on overflow).
     """
 
     box_lo: tuple
@@ -42,6 +43,7 @@ class NeighborSpec:
     pair_capacity: int
     candidate_capacity: int = 0
     wall_capacity: int = 0
+    cell_extra_capacity: int = 0
 
     @property
     def cutoff(self) -> float:
@@ -77,6 +79,11 @@ class PairList:
     wall_w: jax.Array
     wall_count: jax.Array
     wall_reference: Any
+
+
+def _fns_key(spec: NeighborSpec) -> NeighborSpec:
+    # jax-md's functions depend only on the box and cutoffs, not on our capacities.
+    return dataclasses.replace(spec, pair_capacity=0, candidate_capacity=0, wall_capacity=0, cell_extra_capacity=0)
 
 
 @functools.lru_cache(maxsize=32)
@@ -179,12 +186,23 @@ def allocate(position, radius, active, spec: NeighborSpec, walls=None, capacity_
     capacities filled in.
     """
     position = jnp.asarray(position)
-    fns = _neighbor_fns(dataclasses.replace(spec, pair_capacity=0, candidate_capacity=0))
+    fns = _neighbor_fns(_fns_key(spec))
     shifted = _shifted(position, active, spec)
-    extra = 0
+    extra = int(spec.cell_extra_capacity)
     cand = fns.allocate(shifted, extra_capacity=extra)
+    # jax-md sizes its cell buffers from the current occupancy (x 1.25, rounded down), which can
+    # leave no room at all (2 grains in one cell); grow until the build is complete.
+    tries = 0
+    while bool(cand.did_buffer_overflow):
+        tries += 1
+        if tries > 8:
+            raise RuntimeError("jax-md cell list keeps overflowing; check the domain (box_lo/box_hi)")
+        extra = max(2, 2 * extra)
+        cand = fns.allocate(shifted, extra_capacity=extra)
     if spec.candidate_capacity and spec.candidate_capacity > cand.idx.shape[1]:
-        cand = fns.allocate(shifted, extra_capacity=int(math.ceil((spec.candidate_capacity - cand.idx.shape[1]) / max(1, position.shape[0]))))
+        grow = int(math.ceil((spec.candidate_capacity - cand.idx.shape[1]) / max(1, position.shape[0])))
+        extra = max(extra, grow)
+        cand = fns.allocate(shifted, extra_capacity=extra)
     count = int(_compact(cand, position, radius, active, spec, max(1, cand.idx.shape[1]))[2])
     n = position.shape[0]
     cap = max(int(spec.pair_capacity), int(count * capacity_factor) + 64,
@@ -196,7 +214,8 @@ def allocate(position, radius, active, spec: NeighborSpec, walls=None, capacity_
     wcount = int(_compact_walls(position, radius, active, walls, spec, max(1, n * W))[2]) if W else 0
     # Grains arriving at a wall (a settling column) fill it; leave room for a full layer.
     wcap = max(int(spec.wall_capacity), int(wcount * capacity_factor) + 64, min(n * W, int(0.25 * n * W) + 64)) if W else 1
-    spec = dataclasses.replace(spec, pair_capacity=cap, candidate_capacity=int(cand.idx.shape[1]), wall_capacity=wcap)
+    spec = dataclasses.replace(spec, pair_capacity=cap, candidate_capacity=int(cand.idx.shape[1]), wall_capacity=wcap,
+                               cell_extra_capacity=extra)
     i, j, count = _compact(cand, position, radius, active, spec, cap)
     wp, ww, wc = _compact_walls(position, radius, active, walls, spec, wcap)
     overflow = jnp.asarray(bool(cand.did_buffer_overflow) or int(count) > cap or int(wc) > wcap)

@@ -96,6 +96,20 @@ def resolve_params(params: Params, radius) -> Params:
     return params.replace(dt=dt)
 
 
+def check_range(state: State, params: Params, config: Config) -> None:
+    """Refuse parameters whose capillary rupture distance exceeds the neighbour range (host)."""
+    if not config.capillary:
+        return
+    from .contact.capillary import capillary_range
+
+    need = capillary_range(float(jnp.max(state.radius)), float(params.VOL), float(params.contact_angle))
+    have = config.neighbors.interaction_range
+    if need > have * (1 + 1e-6):
+        raise ValueError(f"Parameters 'VOL'/'contact_angle' give a rupture distance {need:.4g} m beyond the "
+                         f"neighbour interaction range {have:.4g} m; build the state with make_state(..., "
+                         f"capillary=True, params=params) using the largest values of the run")
+
+
 def kinetic_energy(state: State, params: Params):
     """Translational plus rotational kinetic energy of active grains [J]."""
     m, inertia = particle_mass_inertia(state.radius, params)
@@ -159,7 +173,8 @@ def grow_capacity(state: State, config: Config, factor: float = 1.6) -> tuple[St
     spec = config.neighbors
     spec = dataclasses.replace(spec, pair_capacity=int(spec.pair_capacity * factor) + 64,
                                candidate_capacity=int(spec.candidate_capacity * factor) + 64,
-                               wall_capacity=int(spec.wall_capacity * factor) + 64)
+                               wall_capacity=int(spec.wall_capacity * factor) + 64,
+                               cell_extra_capacity=max(2, 2 * spec.cell_extra_capacity))
     new_pairs, spec = _nb.allocate(state.position, state.radius, state.active, spec, walls=state.walls,
                                    capacity_factor=factor)
     hist = _nb.remap_history(state.pairs, new_pairs, state.pair_history, state.n)
@@ -208,6 +223,7 @@ def run(state: State, params: Params, config: Config, n_steps: int, *, chunk: in
         raise ValueError(f"'n_steps' = {n_steps} must be >= 0 and 'chunk' = {chunk} >= 1")
     # Validates every field and refuses an unstable dt before anything is compiled.
     params = resolve_params(params, state.radius)
+    check_range(state, params, config)
     prog = _Progress(n_steps, state.n, progress, label)
     done = 0
     regrows = 0

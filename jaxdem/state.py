@@ -111,7 +111,7 @@ def _dtype(name: str):
 def make_state(position, radius, *, velocity=None, angular_velocity=None, walls: Walls | None = None,
                box_lo=None, box_hi=None, skin: float | None = None, interaction_range: float = 0.0,
                rolling: bool = True, rotation: bool = True, capillary: bool = False,
-               dtype: str = "float32", wall_overlap_tolerance: float = 0.05) -> tuple[State, Config]:
+               dtype: str = "float32", wall_overlap_tolerance: float = 0.05, params=None) -> tuple[State, Config]:
     """Validate inputs eagerly and build the initial `State` and its `Config`.
 
     Args:
@@ -125,6 +125,8 @@ def make_state(position, radius, *, velocity=None, angular_velocity=None, walls:
       dtype: 'float32' (default) or 'float64'.
       wall_overlap_tolerance: Largest initial particle-wall overlap allowed, as a fraction of the
         particle radius [-].
+      params: Optional `Params`; with `capillary=True` the interaction range is raised to the
+        largest rupture distance d_crit they give (the capillary law declares its range).
 
     Raises:
       ValueError naming the field, for negative radius, non-finite values, wrong shapes,
@@ -174,6 +176,10 @@ def make_state(position, radius, *, velocity=None, angular_velocity=None, walls:
         skin = 0.25 * rmax
     if not skin > 0:
         raise ValueError(f"Field 'skin' = {skin} [m] must be > 0")
+    if capillary and params is not None:
+        from .contact.capillary import capillary_range
+        interaction_range = max(float(interaction_range),
+                                capillary_range(rmax, float(params.VOL), float(params.contact_angle)))
     if interaction_range < 0:
         raise ValueError(f"Field 'interaction_range' = {interaction_range} [m] must be >= 0")
 

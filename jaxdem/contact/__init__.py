@@ -3,7 +3,8 @@
 normal -> tangential -> rolling -> capillary; `geometry` and `mixing` feed them; `model` chains them.
 """
 
-from .capillary import bridge_volume, capillary_force, capillary_radius, immersion_distance, rupture_distance
+from .capillary import (bridge_volume, capillary_force, capillary_radius, capillary_range, immersion_distance,
+                        rupture_distance, vol_from_saturation, vol_from_void_ratio)
 from .geometry import ContactGeometry, sphere_point, sphere_sphere
 from .mixing import ContactMix, mix_particle_particle, mix_particle_wall, sphere_inertia, sphere_mass
 from .model import ContactResult, evaluate, history_spec, zero_history
@@ -12,7 +13,8 @@ from .rolling import rolling_radius, rolling_stiffness, rolling_torque
 from .tangential import rotate_to_tangent_plane, tangential_force
 
 __all__ = [
-    "bridge_volume", "capillary_force", "capillary_radius", "immersion_distance", "rupture_distance",
+    "bridge_volume", "capillary_force", "capillary_radius", "capillary_range", "immersion_distance", "rupture_distance",
+    "vol_from_saturation", "vol_from_void_ratio",
     "ContactGeometry", "sphere_point", "sphere_sphere",
     "ContactMix", "mix_particle_particle", "mix_particle_wall", "sphere_inertia", "sphere_mass",
     "ContactResult", "evaluate", "history_spec", "zero_history",

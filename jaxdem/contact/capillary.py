@@ -6,9 +6,12 @@ All functions take arrays and broadcast; angles in radians.
 
 from __future__ import annotations
 
+import math
+
 import jax.numpy as jnp
 
-__all__ = ["bridge_volume", "rupture_distance", "immersion_distance", "capillary_force", "capillary_radius"]
+__all__ = ["bridge_volume", "rupture_distance", "immersion_distance", "capillary_force", "capillary_radius",
+           "vol_from_saturation", "vol_from_void_ratio", "capillary_range"]
 
 
 def capillary_radius(r1, r2):
@@ -53,3 +56,38 @@ def capillary_force(gap, r1, r2, *, surface_tension, contact_angle, vol):
     ds = jnp.maximum(gap, 0.0)
     f = f0 * (1.0 - ds / jnp.sqrt(ds * ds + 2.0 * V / (jnp.pi * R)))
     return jnp.where(gap <= rupture_distance(V, contact_angle), f, 0.0)
+
+
+def vol_from_saturation(saturation, porosity, coordination, mean_radius, specimen_volume, n_particles):
+    """VOL of eq. (13) from the water saturation, eqs. (14)-(15) (Flores-Johnson et al. 2016).
+
+    V_W = S phi V (eq. 14), N_LB = nc Np / 2 (eq. 15), V_LB = V_W / N_LB, then eq. (13) inverted
+    with r1 = r2 = mean radius: VOL = 10 V_LB / ((4/3) pi 2 r^3).
+
+    Args:
+      saturation: S in (0, 1) [-]. porosity: phi [-]. coordination: nc [-].
+      mean_radius: [m]. specimen_volume: V [m^3]. n_particles: Np [-].
+    """
+    for name, v, ok in (("saturation", saturation, 0 < saturation < 1), ("porosity", porosity, 0 < porosity < 1),
+                        ("coordination", coordination, coordination > 0), ("mean_radius", mean_radius, mean_radius > 0),
+                        ("specimen_volume", specimen_volume, specimen_volume > 0), ("n_particles", n_particles, n_particles > 0)):
+        if not ok:
+            raise ValueError(f"Field '{name}' = {v} is out of range (saturation and porosity in (0, 1), others > 0)")
+    vw = saturation * porosity * specimen_volume
+    nlb = 0.5 * coordination * n_particles
+    vlb = vw / nlb
+    return float(10.0 * vlb / (4.0 / 3.0 * math.pi * 2.0 * mean_radius**3))
+
+
+def vol_from_void_ratio(saturation, void_ratio, coordination):
+    """The single-size form of `vol_from_saturation`: VOL = 10 S e / nc (spec PHYSICS 4)."""
+    if not 0 < saturation < 1:
+        raise ValueError(f"Field 'saturation' = {saturation} [-] must lie in (0, 1)")
+    if not void_ratio > 0 or not coordination > 0:
+        raise ValueError(f"Fields 'void_ratio' = {void_ratio}, 'coordination' = {coordination} must be > 0")
+    return 10.0 * saturation * void_ratio / coordination
+
+
+def capillary_range(r_max, vol, contact_angle):
+    """Largest rupture distance d_crit [m] over pairs of radius up to r_max [m] (neighbour cutoff)."""
+    return float((1.0 + 0.5 * contact_angle) * ((4.0 / 3.0) * math.pi * 2.0 * r_max**3 * vol / 10.0) ** (1.0 / 3.0))
