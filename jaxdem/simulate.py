@@ -29,7 +29,8 @@ from .state import Config, State, Status
 from .walls import advance_walls
 
 __all__ = ["SimulationError", "default_time_step", "critical_time_step", "resolve_params", "step", "rollout",
-           "advance", "run", "kinetic_energy", "grow_capacity"]
+           "advance", "run", "kinetic_energy", "grow_capacity",
+           "batched_step", "advance_batched", "dynamics_step", "rebuild_state"]
 
 
 class SimulationError(RuntimeError):
@@ -120,12 +121,46 @@ def kinetic_energy(state: State, params: Params):
 
 
 def step(state: State, params: Params, config: Config, force_rebuild=None) -> State:
-    """Advance one time step (traceable; `config` static)."""
+    """Advance one time step (traceable; `config` static): neighbour phase, then dynamics."""
     spec = config.neighbors
-    dt = params.dt
     pairs, hist, whist = _nb.maybe_rebuild(state.pairs, state.pair_history, state.wall_history, state.position,
                                            state.radius, state.active, state.walls, spec, force=force_rebuild)
-    state = state.replace(pairs=pairs, pair_history=hist, wall_history=whist)
+    return dynamics_step(state.replace(pairs=pairs, pair_history=hist, wall_history=whist), params, config)
+
+
+def rebuild_state(state: State, config: Config) -> State:
+    """Rebuild the neighbour lists of `state` now and remap its histories (traceable)."""
+    spec = config.neighbors
+    new = _nb.rebuild(state.pairs, state.position, state.radius, state.active, state.walls, spec)
+    hist = _nb.remap_history(state.pairs, new, state.pair_history, state.n)
+    whist = _nb.remap_wall_history(state.pairs, new, state.wall_history, state.n, sum(state.walls.counts))
+    return state.replace(pairs=new, pair_history=hist, wall_history=whist)
+
+
+def batched_step(states: State, params: Params, config: Config) -> State:
+    """One step of a batch of runs (leading axis on every leaf of `states` and `params`).
+
+    Under `vmap` jax-md's conditional rebuild would become a rebuild every step (both branches
+    of a batched `cond` run); here the batch shares one schedule: all members rebuild together
+    when any member needs it, through an unbatched `cond`.
+    """
+    spec = config.neighbors
+    need = jnp.any(jax.vmap(lambda s: _nb.needs_rebuild(s.pairs, s.position, spec, s.walls))(states))
+    states = jax.lax.cond(need, lambda b: jax.vmap(lambda s: rebuild_state(s, config))(b), lambda b: b, states)
+    return jax.vmap(lambda s, p: dynamics_step(s, p, config))(states, params)
+
+
+@functools.partial(jax.jit, static_argnames=("config",))
+def advance_batched(states: State, params: Params, config: Config, n_steps) -> State:
+    """`n_steps` batched steps (see `batched_step`); one compilation for every batch of this size."""
+    return jax.lax.fori_loop(0, n_steps, lambda _, s: batched_step(s, params, config), states)
+
+
+def dynamics_step(state: State, params: Params, config: Config) -> State:
+    """Forces, integration, lost-grain and status bookkeeping of one step (no neighbour update)."""
+    spec = config.neighbors
+    dt = params.dt
+    pairs = state.pairs
     fr = compute_forces(state, params, config, dt)
     m, inertia = particle_mass_inertia(state.radius, params)
     x, v, w = leapfrog(state.position, state.velocity, state.angular_velocity, fr.force, fr.torque, m, inertia,

@@ -1,0 +1,320 @@
+"""Drop test (Flores-Johnson et al. 2016, sections 2.3 and 4.2): a wet sand plug hits a steel plate.
+
+A plug of river sand (Table 4 sizes) shaped by the 14 mm x 8 mm ring, bonded by capillary bridges
+(eqs. 11-15), is prepared at rest, given the impact velocity sqrt(2 g h) with its bottom just above
+the plate (the free fall has no contacts to resolve), and run until the pile is at rest. `sweep`
+runs many (saturation, contact angle, height) cases as one batched computation.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import itertools
+import json
+import math
+import os
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import __version__, measure, packing
+from ..contact.capillary import capillary_range, vol_from_saturation
+from ..io import TrajectoryWriter, write_summary
+from ..neighbors import remap_history
+from ..simulate import (SimulationError, advance_batched, check_range, kinetic_energy, resolve_params, run)
+from ..state import State, Status, make_state
+from ..walls import make_walls
+from ._common import Clock, ScenarioParam, make_physics, prepare_out, resolve, split_overrides
+
+PARAMETERS = {
+    "specimen_diameter": ScenarioParam(7.0e-3, 14.0e-3, "m", "diameter of the ring that shapes the plug"),
+    "specimen_height": ScenarioParam(4.0e-3, 8.0e-3, "m", "length of the ring (plug height)"),
+    "dry_density": ScenarioParam(1410.0, 1410.0, "kg/m^3", "dry density of the plug (sets the grain count: 1.74 g at full scale)"),
+    "size_scale": ScenarioParam(2.0, 1.0, "-", "factor on every grain diameter"),
+    "n_particles": ScenarioParam(0, 0, "-", "grain count; 0 = from dry_density and the ring volume"),
+    "saturation": ScenarioParam(0.10, 0.10, "-", "water saturation S in (0, 1), eqs. (14)-(15)"),
+    "coordination": ScenarioParam(0.0, 0.0, "-", "nc of eq. (15); 0 = measured on the prepared plug"),
+    "drop_height_cm": ScenarioParam(25.0, 25.0, "cm", "drop height h (impact speed sqrt(2 g h))"),
+    "plate_size": ScenarioParam(0.12, 0.12, "m", "side of the square steel plate (domain); grains beyond are counted lost"),
+    "prep_time": ScenarioParam(0.02, 0.05, "s", "settling time of the bonded plug in the ring"),
+    "max_time": ScenarioParam(0.04, 0.3, "s", "longest simulated time after impact"),
+    "rest_ke_per_grain": ScenarioParam(1e-12, 1e-13, "J", "run stops when the mean kinetic energy per grain falls below this"),
+    "output_interval": ScenarioParam(2.0e-3, 5.0e-3, "s", "simulated time between trajectory frames"),
+}
+
+
+def _plug(scale, seed, sv, params, dtype, progress):
+    """Settle a capillary-bonded plug in the ring on a plate; returns positions, radii, the state."""
+    R = 0.5 * sv["specimen_diameter"]
+    H = sv["specimen_height"]
+    mean_mass = packing.mean_volume("river_sand", sv["size_scale"]) * float(params.density)
+    n = sv["n_particles"] or int(round(sv["dry_density"] * math.pi * R * R * H / mean_mass))
+    x, r = packing.loose_column(n, R, "river_sand", seed=seed, scale=sv["size_scale"])
+    top = float(x[:, 2].max()) + 4 * float(r.max())
+    walls = make_walls(planes=[dict(point=(0, 0, 0), normal=(0, 0, 1))],
+                       cylinders=[dict(base=(0, 0, 0), axis=(0, 0, 1), radius=R, length=top)])
+    m = 1.1 * R
+    state, config = make_state(x, r, walls=walls, box_lo=(-m, -m, -2 * float(r.max())), box_hi=(m, m, top),
+                               dtype=dtype, capillary=True, params=params)
+    p = resolve_params(params, r)
+    if sv["prep_time"] > 0:
+        state, config, _ = run(state, p, config, int(math.ceil(sv["prep_time"] / float(p.dt))), chunk=5000,
+                               progress=progress, label="drop: plug prep")
+    return state, config
+
+
+def _specimen_stats(state, sv):
+    x, r = np.asarray(state.position, float), np.asarray(state.radius, float)
+    R = 0.5 * sv["specimen_diameter"]
+    height = measure.column_height(x, r)
+    vol_solid = float(np.sum(4.0 / 3.0 * np.pi * r**3))
+    vol_total = math.pi * R * R * height
+    porosity = 1.0 - vol_solid / vol_total
+    nc = sv["coordination"] or measure.coordination_number(x, r, state.pairs.i, state.pairs.j)
+    return {"plug_height_mm": height * 1e3, "porosity": porosity, "coordination_number": nc,
+            "mean_radius_m": float(r.mean()), "specimen_volume_m3": vol_total, "particle_count": len(r),
+            "dry_mass_g": vol_solid * 2650.0 * 1e3}
+
+
+def _vol(sv, stats):
+    if stats["coordination_number"] <= 0:
+        raise ValueError("The prepared plug has no contacts (coordination 0): set 'coordination' or a longer 'prep_time'")
+    return vol_from_saturation(sv["saturation"], stats["porosity"], stats["coordination_number"], stats["mean_radius_m"],
+                               stats["specimen_volume_m3"], stats["particle_count"])
+
+
+def _impact_state(plug: State, params_max, sv, dtype):
+    """The plug lifted just above a bare plate, every grain at the impact velocity."""
+    x = np.asarray(plug.position, float)
+    r = np.asarray(plug.radius, float)
+    x = x.copy()
+    x[:, 2] += -float((x[:, 2] - r).min()) + 0.25 * float(r.max())
+    half = 0.5 * sv["plate_size"]
+    walls = make_walls(planes=[dict(point=(0, 0, 0), normal=(0, 0, 1))])
+    top = float(x[:, 2].max()) + 0.02
+    state, config = make_state(x, r, walls=walls, box_lo=(-half, -half, -2 * float(r.max())), box_hi=(half, half, top),
+                               dtype=dtype, capillary=True, params=params_max)
+    # Bridges and springs of the plug carry over (same grains, same pairs).
+    hist = remap_history(plug.pairs, state.pairs, plug.pair_history, state.n)
+    return state.replace(pair_history=hist), config
+
+
+def _impact_speed(h_cm):
+    if not h_cm > 0:
+        raise ValueError(f"Scenario parameter 'drop_height_cm' = {h_cm} [cm] must be > 0")
+    return math.sqrt(2 * 9.81 * h_cm / 100.0)
+
+
+def measure_pile(x, r, active, plate_size):
+    """Pile height at the centre [mm], ejecta distribution and counts beyond radii."""
+    x, r, act = np.asarray(x, float), np.asarray(r, float), np.asarray(active, bool)
+    rho = np.hypot(x[:, 0], x[:, 1])
+    mass = r**3
+    edges_mm = np.array([0, 5, 10, 20, 30, 40, 60, 1e9])
+    frac = []
+    for lo, hi in zip(edges_mm[:-1], edges_mm[1:]):
+        sel = act & (rho * 1e3 >= lo) & (rho * 1e3 < hi)
+        frac.append(float(mass[sel].sum() / mass.sum()))
+    return {
+        "pile_height_mm": measure.pile_height(x, r, act, centre_radius=1.0e-3) * 1e3,
+        "ejecta_mass_fraction_by_radius_mm": {f"{int(lo)}-{'inf' if hi > 1e8 else int(hi)}": f for lo, hi, f in
+                                              zip(edges_mm[:-1], edges_mm[1:], frac)},
+        "grains_beyond_10mm": int(np.sum(act & (rho > 0.01))),
+        "grains_beyond_20mm": int(np.sum(act & (rho > 0.02))),
+        "grains_beyond_40mm": int(np.sum(act & (rho > 0.04))),
+        "lost_particles": int(np.sum(~act)),
+    }
+
+
+def top_view_png(path, x, r, active, extent=0.12, title=""):
+    """Top view of the splash, `extent` x `extent` [m] (paper Figs. 7-9 show 120 x 120 mm)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import EllipseCollection
+
+    x, r = np.asarray(x) * 1e3, np.asarray(r) * 1e3
+    act = np.asarray(active, bool)
+    fig, ax = plt.subplots(figsize=(5, 5), dpi=120)
+    order = np.argsort(x[act, 2])
+    ec = EllipseCollection(2 * r[act][order], 2 * r[act][order], 0.0, units="xy", offsets=x[act][order][:, :2],
+                           offset_transform=ax.transData, facecolors="saddlebrown", linewidths=0)
+    ax.add_collection(ec)
+    h = extent * 1e3 / 2
+    ax.set_xlim(-h, h); ax.set_ylim(-h, h); ax.set_aspect("equal")
+    ax.set_facecolor("#c8ccd0")
+    ax.set_xlabel("x [mm]"); ax.set_ylabel("y [mm]"); ax.set_title(title)
+    fig.tight_layout(); fig.savefig(path); plt.close(fig)
+
+
+def _stack(states):
+    return jax.tree_util.tree_map(lambda *a: jnp.stack(a), *states)
+
+
+def _member(states, k):
+    return jax.tree_util.tree_map(lambda a: a[k], states)
+
+
+def _shard(tree, n):
+    devs = jax.devices()
+    if len(devs) < 2 or n % len(devs):
+        return tree
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    mesh = Mesh(np.array(devs), ("batch",))
+    return jax.tree_util.tree_map(lambda a: jax.device_put(a, NamedSharding(mesh, PartitionSpec("batch"))), tree)
+
+
+def _run_batched(states, params_b, config, n_steps, chunk, on_chunk, progress, stop_when):
+    """Host loop of a batch: chunked `advance_batched`, overflow re-run, output, progress."""
+    n = states.position.shape[0] * states.position.shape[1]
+    done, t0 = 0, time.perf_counter()
+    while done < n_steps:
+        k = min(chunk, n_steps - done)
+        new = advance_batched(states, params_b, config, jnp.asarray(k, jnp.int32))
+        bits = int(np.bitwise_or.reduce(np.asarray(new.status)))
+        if bits & Status.NEIGHBOR_OVERFLOW:
+            raise SimulationError("neighbour overflow in a batched run: raise the capacities (pair_capacity) and re-run; "
+                                  "no contacts were dropped")
+        states = new
+        done += k
+        on_chunk(states)
+        if bits & Status.NONFINITE:
+            raise SimulationError(f"non-finite state in a batched run: {Status.describe(bits)}")
+        if progress:
+            el = time.perf_counter() - t0
+            sys.stderr.write(f"\r[drop sweep] step {done}/{n_steps}  t = {float(states.time[0]) * 1e3:.2f} ms  "
+                             f"{done * n / el:.3g} particle-steps/s   ")
+            sys.stderr.flush()
+        if stop_when(states):
+            break
+    if progress:
+        sys.stderr.write("\n")
+    el = time.perf_counter() - t0
+    return states, {"steps": done, "wall_time_s": el, "particle_steps_per_s": done * n / el if el else float("nan")}
+
+
+def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(25.0,), scale: str = "small",
+          seed: int = 0, dtype: str = "float32", progress: bool = True, pair_capacity_factor: float = 2.0,
+          **overrides) -> list[dict]:
+    """Run every (saturation, contact angle, drop height) case as one batched computation.
+
+    One plug is prepared (at the first saturation's bridge volume); every case starts from it with
+    its own VOL (eqs. 14-15 on the plug's porosity and coordination), contact angle and impact
+    speed. Writes `out/table.csv`, `out/table.json` and one folder per case (summary.json,
+    trajectory.h5, top_view.png). Returns the table rows.
+    """
+    clock = Clock()
+    for s in saturations:
+        if not 0 < float(s) < 1:
+            raise ValueError(f"Sweep field 'saturation' = {s} [-] must lie in (0, 1)")
+    for a in contact_angles_deg:
+        if not 0 <= float(a) < 90:
+            raise ValueError(f"Sweep field 'contact_angle_deg' = {a} [deg] must lie in [0, 90)")
+    phys, scen = split_overrides(overrides, PARAMETERS)
+    sv = resolve(PARAMETERS, scale, {**scen, "saturation": float(saturations[0])})
+    dt_ = jnp.float32 if dtype == "float32" else jnp.float64
+    base = make_physics(phys, dt_)
+    prepare_out(out)
+    plug, _ = _plug(scale, seed, sv, base.replace(contact_angle=math.radians(float(contact_angles_deg[0]))), dtype, progress)
+    stats = _specimen_stats(plug, sv)
+    cases = list(itertools.product([float(s) for s in saturations], [float(a) for a in contact_angles_deg],
+                                   [float(h) for h in heights_cm]))
+    vols = [_vol({**sv, "saturation": s}, stats) for s, _, _ in cases]
+    for (s, a, h), v in zip(cases, vols):
+        if not 0 < v <= 1:
+            raise ValueError(f"Saturation {s} gives VOL = {v:.3g}, outside (0, 1] (eq. 13)")
+        _impact_speed(h)
+    p_max = base.replace(VOL=max(vols), contact_angle=math.radians(max(a for _, a, _ in cases)))
+    state0, config = _impact_state(plug, p_max, sv, dtype)
+    spec = dataclasses.replace(config.neighbors, pair_capacity=int(config.neighbors.pair_capacity * pair_capacity_factor))
+    from ..neighbors import allocate
+    pairs, spec = allocate(state0.position, state0.radius, state0.active, spec, walls=state0.walls)
+    hist = remap_history(state0.pairs, pairs, state0.pair_history, state0.n)
+    from ..contact.model import zero_history
+    state0 = state0.replace(pairs=pairs, pair_history=hist,
+                            wall_history=zero_history((spec.wall_capacity,), dt_))
+    config = dataclasses.replace(config, neighbors=spec)
+    members, plist = [], []
+    for (s, a, h), v in zip(cases, vols):
+        vz = -_impact_speed(h)
+        members.append(state0.replace(velocity=jnp.zeros_like(state0.velocity).at[:, 2].set(vz)))
+        p = resolve_params(base.replace(VOL=v, contact_angle=math.radians(a)), state0.radius)
+        check_range(state0, p, config)
+        plist.append(p)
+    dt = min(float(p.dt) for p in plist)
+    plist = [p.replace(dt=dt) for p in plist]
+    states = _shard(_stack(members), len(cases))
+    params_b = _shard(_stack(plist), len(cases))
+    folders = []
+    writers = []
+    for k, (s, a, h) in enumerate(cases):
+        d = os.path.join(out, f"S{s:g}_theta{a:g}_h{h:g}")
+        os.makedirs(d, exist_ok=True)
+        folders.append(d)
+        writers.append(TrajectoryWriter(os.path.join(d, "trajectory.h5"), config, plist[k],
+                                        extra_attrs={"scenario": "drop", "case": {"saturation": s, "contact_angle_deg": a,
+                                                                                   "drop_height_cm": h}}))
+    n = state0.n
+    rest = sv["rest_ke_per_grain"] * n
+    ke_b = jax.jit(jax.vmap(kinetic_energy))
+
+    def on_chunk(b):
+        for k, w in enumerate(writers):
+            w.append(_member(b, k))
+
+    on_chunk(states)
+    chunk = max(1, int(round(sv["output_interval"] / dt)))
+    states, info = _run_batched(states, params_b, config, int(math.ceil(sv["max_time"] / dt)), chunk, on_chunk, progress,
+                                lambda b: bool(np.all(np.asarray(ke_b(b, params_b)) < rest)))
+    for w in writers:
+        w.close()
+    rows = []
+    kes = np.asarray(ke_b(states, params_b))
+    for k, ((s, a, h), v) in enumerate(zip(cases, vols)):
+        m = _member(states, k)
+        res = measure_pile(m.position, m.radius, m.active, sv["plate_size"])
+        summary = {"scenario": "drop", "scale": scale, "seed": seed, "jaxdem_version": __version__, "dtype": dtype,
+                   "saturation": s, "contact_angle_deg": a, "drop_height_cm": h, "impact_velocity_m_per_s": _impact_speed(h),
+                   "VOL": v, **{k2: v2 for k2, v2 in stats.items()}, "time_step_s": dt, "steps": info["steps"],
+                   "simulated_time_s": float(m.time), "kinetic_energy_J": float(kes[k]), "at_rest": bool(kes[k] < rest),
+                   "parameters": plist[k].to_dict(), "scenario_parameters": sv, **res,
+                   "wall_time_s": clock.elapsed(), "particle_steps_per_s": info["particle_steps_per_s"],
+                   "batch_size": len(cases), "status": Status.describe(int(m.status))}
+        write_summary(os.path.join(folders[k], "summary.json"), summary)
+        top_view_png(os.path.join(folders[k], "top_view.png"), m.position, m.radius, m.active, sv["plate_size"],
+                     f"h = {h:g} cm, S = {s * 100:g} %, theta = {a:g} deg")
+        rows.append({"saturation": s, "contact_angle_deg": a, "drop_height_cm": h, "VOL": v,
+                     "pile_height_mm": res["pile_height_mm"], "grains_beyond_20mm": res["grains_beyond_20mm"],
+                     "lost_particles": res["lost_particles"], "at_rest": bool(kes[k] < rest), "folder": os.path.basename(folders[k])})
+    with open(os.path.join(out, "table.csv"), "w", newline="") as f:
+        wr = csv.DictWriter(f, fieldnames=list(rows[0]))
+        wr.writeheader()
+        wr.writerows(rows)
+    write_summary(os.path.join(out, "table.json"), {"rows": rows, "plug": stats, "wall_time_s": clock.elapsed(),
+                                                    "particle_steps_per_s": info["particle_steps_per_s"], "scale": scale})
+    return rows
+
+
+def run_drop(out: str, scale: str = "small", seed: int = 0, dtype: str = "float32", progress: bool = True,
+             **overrides) -> dict:
+    """One drop test (a sweep of one case); writes the contract into `out` and returns its summary."""
+    phys, scen = split_overrides(overrides, PARAMETERS)
+    s = float(scen.pop("saturation", PARAMETERS["saturation"].small))
+    h = float(scen.pop("drop_height_cm", PARAMETERS["drop_height_cm"].small))
+    a = math.degrees(float(phys.pop("contact_angle", math.radians(40.0))))
+    rows = sweep(out, [s], [a], [h], scale=scale, seed=seed, dtype=dtype, progress=progress, **phys, **scen)
+    case = os.path.join(out, rows[0]["folder"])
+    for name in ("summary.json", "top_view.png"):
+        os.replace(os.path.join(case, name), os.path.join(out, name))
+    for name in ("trajectory.h5", "trajectory.xdmf"):
+        if os.path.exists(os.path.join(case, name)):
+            os.replace(os.path.join(case, name), os.path.join(out, name))
+    os.rmdir(case)
+    with open(os.path.join(out, "summary.json")) as f:
+        return json.load(f)

@@ -1,0 +1,52 @@
+"""Drop test scenario: batched sweep equals single runs; outputs; bad input."""
+
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+
+from jaxdem.scenarios import drop
+
+TINY = dict(n_particles=60, prep_time=0.002, max_time=0.001, output_interval=0.0005, coordination=5.5)
+
+
+def test_batched_sweep_matches_single_runs(tmp_path):
+    rows = drop.sweep(str(tmp_path / "sw"), saturations=[0.1, 0.3], contact_angles_deg=[40.0], heights_cm=[25.0, 75.0],
+                      progress=False, **TINY)
+    assert len(rows) == 4
+    table = json.load(open(tmp_path / "sw" / "table.json"))["rows"]
+    assert [r["saturation"] for r in table] == [0.1, 0.1, 0.3, 0.3]
+    assert os.path.exists(tmp_path / "sw" / "table.csv")
+    single = drop.run_drop(str(tmp_path / "one"), saturation=0.3, drop_height_cm=75.0, contact_angle_deg=40.0,
+                           progress=False, **TINY)
+    batched = json.load(open(tmp_path / "sw" / rows[3]["folder"] / "summary.json"))
+    assert single["VOL"] == pytest.approx(batched["VOL"], rel=1e-12)
+    assert single["pile_height_mm"] == pytest.approx(batched["pile_height_mm"], abs=1e-6)
+    from jaxdem.io import read_trajectory
+    a = read_trajectory(str(tmp_path / "one" / "trajectory.h5"))["position"][-1]
+    b = read_trajectory(str(tmp_path / "sw" / rows[3]["folder"] / "trajectory.h5"))["position"][-1]
+    np.testing.assert_allclose(a, b, atol=1e-8)
+    # The cases differ (VOL and impact speed are really per case).
+    assert rows[0]["VOL"] < rows[2]["VOL"]
+    s0 = json.load(open(tmp_path / "sw" / rows[0]["folder"] / "summary.json"))
+    assert s0["impact_velocity_m_per_s"] == pytest.approx(math.sqrt(2 * 9.81 * 0.25))
+    assert os.path.getsize(tmp_path / "one" / "top_view.png") > 1000
+
+
+@pytest.mark.parametrize("kw,field", [(dict(saturations=[1.2]), "saturation"), (dict(contact_angles_deg=[95.0]), "contact_angle"),
+                                      (dict(heights_cm=[-1.0]), "drop_height_cm")])
+def test_bad_sweep_inputs(tmp_path, kw, field):
+    with pytest.raises(ValueError, match=field):
+        drop.sweep(str(tmp_path), progress=False, **{**TINY, "prep_time": 0.0}, **kw)
+
+
+def test_bad_physical_inputs():
+    from jaxdem.params import make_params
+    with pytest.raises(ValueError, match="VOL"):
+        make_params(VOL=0.0)
+    with pytest.raises(ValueError, match="surface_tension"):
+        make_params(surface_tension=-0.07)
+    with pytest.raises(ValueError, match="contact_angle"):
+        make_params(contact_angle=math.radians(90))
