@@ -8,7 +8,7 @@ import sys
 
 from .params import PARAM_UNITS, _DEFAULTS
 
-_SCENARIO_MODULES = {"column": "jaxdem.scenarios.column"}
+_SCENARIO_MODULES = {"column": "jaxdem.scenarios.column", "drop": "jaxdem.scenarios.drop"}
 
 
 def _param_help() -> str:
@@ -58,6 +58,18 @@ def main(argv=None) -> int:
     r.add_argument("--out", required=True, help="output folder")
     r.add_argument("--float64", action="store_true", help="run in double precision (default float32)")
     r.add_argument("--quiet", action="store_true", help="no progress output")
+    sw = sub.add_parser("sweep", help="batched sweep of a scenario (one compilation for all cases)",
+                        formatter_class=argparse.RawDescriptionHelpFormatter, epilog=epilog)
+    sw.add_argument("scenario", choices=["drop"])
+    sw.add_argument("--saturation", default="0.1", help="comma-separated water saturations S [-], each in (0, 1)")
+    sw.add_argument("--contact-angle-deg", default="40", help="comma-separated contact angles [deg], each in [0, 90)")
+    sw.add_argument("--height-cm", default="25", help="comma-separated drop heights [cm]")
+    sw.add_argument("--scale", choices=["small", "full"], default="small")
+    sw.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a parameter (repeatable)")
+    sw.add_argument("--seed", type=int, default=0)
+    sw.add_argument("--out", required=True, help="output folder (table.csv, table.json, one folder per case)")
+    sw.add_argument("--float64", action="store_true")
+    sw.add_argument("--quiet", action="store_true")
     b = sub.add_parser("bench", help="time steady stepping of a settled column; prints one JSON line")
     b.add_argument("--particles", type=int, default=32000, help="number of grains (river sand, 14 mm tube)")
     b.add_argument("--steps", type=int, default=2000, help="timed steps")
@@ -78,6 +90,17 @@ def main(argv=None) -> int:
             keys = [k for k in summary if k.endswith(("_mm", "_deg", "_MPa", "_s", "_per_s", "_J")) or k in ("particle_count", "packing_fraction", "coordination_number")]
             print(json.dumps({k: summary[k] for k in keys}, indent=1))
             print(f"outputs in {args.out}: summary.json, trajectory.h5 (+ .xdmf), PNG figures")
+        elif args.command == "sweep":
+            from .scenarios import drop
+
+            floats = lambda t, name: [float(v) for v in t.split(",") if v.strip()] or (_ for _ in ()).throw(
+                ValueError(f"--{name} needs at least one value"))
+            rows = drop.sweep(args.out, floats(args.saturation, "saturation"), floats(args.contact_angle_deg, "contact-angle-deg"),
+                              floats(args.height_cm, "height-cm"), scale=args.scale, seed=args.seed, dtype=dtype,
+                              progress=not args.quiet, **_parse_sets(args.set))
+            for r in rows:
+                print(json.dumps(r))
+            print(f"table in {args.out}/table.csv and table.json")
         elif args.command == "bench":
             from .bench import bench_main
 

@@ -13,13 +13,13 @@ TINY = dict(n_particles=60, prep_time=0.002, max_time=0.001, output_interval=0.0
 
 
 def test_batched_sweep_matches_single_runs(tmp_path):
-    rows = drop.sweep(str(tmp_path / "sw"), saturations=[0.1, 0.3], contact_angles_deg=[40.0], heights_cm=[25.0, 75.0],
+    rows = drop.sweep(str(tmp_path / "sw"), saturations=[0.02, 0.05], contact_angles_deg=[40.0], heights_cm=[25.0, 75.0],
                       progress=False, **TINY)
     assert len(rows) == 4
     table = json.load(open(tmp_path / "sw" / "table.json"))["rows"]
-    assert [r["saturation"] for r in table] == [0.1, 0.1, 0.3, 0.3]
+    assert [r["saturation"] for r in table] == [0.02, 0.02, 0.05, 0.05]
     assert os.path.exists(tmp_path / "sw" / "table.csv")
-    single = drop.run_drop(str(tmp_path / "one"), saturation=0.3, drop_height_cm=75.0, contact_angle_deg=40.0,
+    single = drop.run_drop(str(tmp_path / "one"), saturation=0.05, drop_height_cm=75.0, contact_angle_deg=40.0,
                            progress=False, **TINY)
     batched = json.load(open(tmp_path / "sw" / rows[3]["folder"] / "summary.json"))
     assert single["VOL"] == pytest.approx(batched["VOL"], rel=1e-12)
@@ -50,3 +50,27 @@ def test_bad_physical_inputs():
         make_params(surface_tension=-0.07)
     with pytest.raises(ValueError, match="contact_angle"):
         make_params(contact_angle=math.radians(90))
+
+
+def test_sweep_sharded_over_two_host_devices(tmp_path):
+    import subprocess, sys
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    code = ("import jax, json; assert len(jax.devices()) == 2\n"
+            "from jaxdem.scenarios import drop\n"
+            f"rows = drop.sweep({str(tmp_path)!r}, [0.02, 0.05], [40.0], [25.0], progress=False, n_particles=60, "
+            "prep_time=0.002, max_time=0.0005, output_interval=0.0005, coordination=5.5)\n"
+            "print(json.dumps([r['pile_height_mm'] for r in rows]))")
+    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                       cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert len(json.loads(r.stdout.strip().splitlines()[-1])) == 2
+
+
+def test_cli_sweep(tmp_path):
+    import subprocess, sys
+    r = subprocess.run([sys.executable, "-m", "jaxdem.cli", "sweep", "drop", "--saturation", "0.02,0.05",
+                        "--contact-angle-deg", "40", "--height-cm", "25", "--set", "n_particles=60", "--set", "prep_time=0.002",
+                        "--set", "max_time=0.0005", "--set", "coordination=5.5", "--out", str(tmp_path), "--quiet"],
+                       capture_output=True, text=True, cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert (tmp_path / "table.csv").read_text().count("\n") == 3
