@@ -163,7 +163,8 @@ def dynamics_step(state: State, params: Params, config: Config) -> State:
     pairs = state.pairs
     fr = compute_forces(state, params, config, dt)
     m, inertia = particle_mass_inertia(state.radius, params)
-    x, v, w = leapfrog(state.position, state.velocity, state.angular_velocity, fr.force, fr.torque, m, inertia,
+    x, v, w = leapfrog(state.position, state.velocity, state.angular_velocity, fr.force + state.external_force,
+                       fr.torque, m, inertia,
                        params.gravity, dt, state.active, rotation=config.rotation)
     lo = jnp.asarray(spec.box_lo, x.dtype)
     hi = jnp.asarray(spec.box_hi, x.dtype)

@@ -76,6 +76,7 @@ class State:
         the entries (pairs.wall_p, pairs.wall_w).
       wall_force: Force of the particles on each wall [N], shape (W, 3) (last step).
       time: Simulated time [s]. step: Step counter. status: `Status` bits.
+      external_force: Applied force on each particle [N], (N, 3) (default zero; loads, pulls).
     """
 
     position: jax.Array
@@ -91,6 +92,7 @@ class State:
     time: jax.Array
     step: jax.Array
     status: jax.Array
+    external_force: jax.Array
 
     @property
     def n(self) -> int:
@@ -207,5 +209,6 @@ def make_state(position, radius, *, velocity=None, angular_velocity=None, walls:
         pairs=pairs, pair_history=zero_history((spec.pair_capacity,), dt),
         wall_history=zero_history((spec.wall_capacity,), dt), wall_force=jnp.zeros((W, 3), dt),
         time=jnp.zeros((), dt), step=jnp.zeros((), jnp.int32), status=jnp.zeros((), jnp.int32),
+        external_force=jnp.zeros((N, 3), dt),
     )
     return state, config

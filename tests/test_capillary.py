@@ -111,3 +111,36 @@ def test_bridge_pulls_grains_together_and_ruptures_beyond_dcrit():
     s = s.replace(pairs=s.pairs)  # outside d_crit: no force at all
     out = simulate.rollout(s, p, c, 50)
     assert float(out.velocity[0, 0]) == 0.0
+
+
+def _pulled_pair(pull):
+    from jaxdem import simulate
+    from jaxdem.params import make_params
+    from jaxdem.state import make_state
+
+    with jax.enable_x64(True):
+        r = 0.18e-3
+        p = make_params(jnp.float64, gravity=(0.0, 0.0, 0.0), VOL=0.16, NDAMP=0.7)
+        s, c = make_state([[-r, 0, 0], [r, 0, 0]], [r, r], capillary=True, params=p, dtype="float64",
+                          box_lo=(-2e-3,) * 3, box_hi=(2e-3,) * 3)
+        s = s.replace(external_force=jnp.array([[-pull, 0, 0], [pull, 0, 0]], jnp.float64))
+        p = simulate.resolve_params(p, s.radius)
+        out = simulate.rollout(s, p, c, 20000)
+        gap = float(out.position[1, 0] - out.position[0, 0]) - 2 * r
+        kn = float(p.bulk_modulus()) * r / 2 * float(p.NORMK)
+        return gap, kn, r
+
+
+def test_bridge_holds_against_pull_below_max_force():
+    r = 0.18e-3
+    f0 = 2 * math.pi * r * G * math.cos(TH)
+    gap, kn, _ = _pulled_pair(0.5 * f0)
+    # Stable state: still overlapping, contact repulsion Kn d balances F0 - pull (F = F0 in overlap).
+    assert gap == pytest.approx(-(f0 - 0.5 * f0) / kn, rel=1e-3)
+
+
+def test_pull_beyond_max_capillary_force_separates():
+    r = 0.18e-3
+    f0 = 2 * math.pi * r * G * math.cos(TH)
+    gap, _, _ = _pulled_pair(1.2 * f0)
+    assert gap > contact.capillary_range(r, 0.16, TH)  # ruptured and flying apart
