@@ -8,7 +8,8 @@ import sys
 
 from .params import PARAM_UNITS, _DEFAULTS
 
-_SCENARIO_MODULES = {"column": "jaxdem.scenarios.column", "drop": "jaxdem.scenarios.drop"}
+_SCENARIO_MODULES = {"column": "jaxdem.scenarios.column", "drop": "jaxdem.scenarios.drop",
+                     "slump": "jaxdem.scenarios.slump"}
 
 
 def _param_help() -> str:

@@ -40,7 +40,7 @@ PARAMETERS = {
     "coordination": ScenarioParam(0.0, 0.0, "-", "nc of eq. (15); 0 = measured on the prepared plug"),
     "drop_height_cm": ScenarioParam(25.0, 25.0, "cm", "drop height h (impact speed sqrt(2 g h))"),
     "plate_size": ScenarioParam(0.12, 0.12, "m", "side of the square steel plate (domain); grains beyond are counted lost"),
-    "prep_time": ScenarioParam(0.02, 0.05, "s", "settling time of the bonded plug in the ring"),
+    "prep_time": ScenarioParam(0.06, 0.08, "s", "settling time of the bonded plug in the ring"),
     "max_time": ScenarioParam(0.04, 0.3, "s", "longest simulated time after impact"),
     "rest_ke_per_grain": ScenarioParam(1e-12, 1e-13, "J", "run stops when the mean kinetic energy per grain falls below this"),
     "output_interval": ScenarioParam(2.0e-3, 5.0e-3, "s", "simulated time between trajectory frames"),

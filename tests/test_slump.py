@@ -1,0 +1,52 @@
+"""Slump scenario at a tiny size: the column collapses when the tube is lifted; outputs written."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from jaxdem.scenarios import slump
+
+
+def test_tiny_slump_collapses_and_writes_contract(tmp_path):
+    s = slump.run_slump(str(tmp_path), n_particles=150, prep_time=0.008, relax_time=0.001, lift_speed=0.3,
+                        max_time=0.02, progress=False)
+    assert s["tube_cleared"]
+    assert 0 < s["pile_height_mm"] < 4.0  # levelled at 4 mm; lifting the tube lets it spread
+    # 150 coarse grains leave too few flank bins for a reliable angle (the estimator itself is
+    # tested on known shapes); the profile must still fall from the centre outwards.
+    h = [v for v in s["radial_profile_mm"]["height"] if v is not None]
+    assert h[0] > h[-1] and max(h) == pytest.approx(s["pile_height_mm"], abs=1.0)
+    for name in ("summary.json", "trajectory.h5", "side_view.png", "profile.png"):
+        assert os.path.getsize(tmp_path / name) > 100
+    saved = json.load(open(tmp_path / "summary.json"))
+    assert saved["target"]["pile_height_mm"] == 7.0 and "radial_profile_mm" in saved
+
+
+def test_levelling_keeps_pair_history_by_particle_identity():
+    import jax.numpy as jnp
+    from jaxdem.state import make_state
+    from jaxdem.walls import make_walls
+
+    rng = np.random.default_rng(0)
+    g = np.arange(5) * 0.39e-3
+    x = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3) + 0.3e-3
+    r = np.full(len(x), 0.2e-3)
+    kw = dict(box_lo=(-1e-3,) * 3, box_hi=(3e-3,) * 3)
+    state, _ = make_state(x, r, **kw)
+    i, j = np.asarray(state.pairs.i), np.asarray(state.pairs.j)
+    N = state.n
+    tag = np.where(i < N, i * 1000.0 + j, 0.0).astype(np.float32)  # history value = identity of the pair
+    state = state.replace(pair_history={**state.pair_history, "sliding": jnp.asarray(tag)})
+    keep = rng.random(N) > 0.3
+    new, _ = slump.keep_subset(state, keep, make_walls(), kw, None)
+    new2old = np.flatnonzero(keep)
+    ni, nj = np.asarray(new.pairs.i), np.asarray(new.pairs.j)
+    got = np.asarray(new.pair_history["sliding"])
+    checked = 0
+    for q in range(len(ni)):
+        if ni[q] < new.n:
+            assert got[q] == new2old[ni[q]] * 1000.0 + new2old[nj[q]]
+            checked += 1
+    assert checked > 20
