@@ -7,7 +7,6 @@ only, then re-equilibrated at the real stiffness) and cached in ~/.cache/jaxdem.
 
 from __future__ import annotations
 
-import math
 import os
 import resource
 import sys
@@ -37,7 +36,6 @@ def settled_column(n: int, seed: int = 0, progress: bool = True):
     if os.path.exists(path):
         z = np.load(path)
         return z["position"], z["radius"]
-    R = 7.0e-3
     state, config, params, sv = column.build("full", seed=seed, n_particles=n, NORMK=0.001)
     soft_dt = float(params.dt)
     ke = lambda s: float(kinetic_energy(s, params))

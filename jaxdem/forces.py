@@ -58,11 +58,11 @@ def compute_forces(state, params, config, dt) -> ForceResult:
     r1, r2 = a[:, 9], b[:, 9]
     geom = sphere_sphere(a[:, 0:3], a[:, 3:6], a[:, 6:9], r1, b[:, 0:3], b[:, 3:6], b[:, 6:9], r2)
     mix = mix_particle_particle(r1, a[:, 10], r2, b[:, 10], params)
-    cap_fn = None
-    if config.capillary:
-        def cap_fn(g):
-            return _cap.capillary_force(-g.overlap, r1, r2, surface_tension=params.surface_tension,
-                                        contact_angle=params.contact_angle, vol=params.VOL)
+    def capillary(g):
+        return _cap.capillary_force(-g.overlap, r1, r2, surface_tension=params.surface_tension,
+                                    contact_angle=params.contact_angle, vol=params.VOL)
+
+    cap_fn = capillary if config.capillary else None
     res = evaluate(geom, mix, state.pair_history, dt, rolling=config.rolling, capillary_fn=cap_fn, valid=valid)
     ft = jnp.concatenate([jnp.concatenate([res.force, res.torque1], 1), jnp.concatenate([-res.force, res.torque2], 1)])
     acc = jax.ops.segment_sum(ft, jnp.concatenate([ii, jj]), N)

@@ -6,7 +6,6 @@ read as number fractions (spec SCENARIOS, slump test).
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np

@@ -20,8 +20,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import neighbors as _nb
-from .contact.mixing import sphere_mass
-from .contact.model import zero_history
 from .forces import compute_forces, particle_mass_inertia
 from .integrate import leapfrog
 from .params import Params, validate_params

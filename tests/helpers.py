@@ -4,8 +4,6 @@ import math
 
 import numpy as np
 
-from jaxdem import simulate
-from jaxdem.params import make_params
 from jaxdem.state import make_state
 from jaxdem.walls import make_walls
 

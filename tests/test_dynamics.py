@@ -1,6 +1,5 @@
 """System tests: free fall, bounce, momentum and energy conservation, dt convergence."""
 
-import math
 
 import jax
 import jax.numpy as jnp

@@ -1,10 +1,8 @@
 """Derivatives of a rollout with respect to Params against central finite differences (float64)."""
 
-import math
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 import pytest
 
 from jaxdem import simulate

@@ -1,11 +1,9 @@
 """Neighbour list vs brute force; history across rebuilds; overflow regrowth; lost grains."""
 
-import math
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 from jaxdem import neighbors, simulate
 from jaxdem.params import make_params

@@ -79,7 +79,6 @@ def test_angle_of_repose_on_known_shapes(angle, R_top):
 
 
 def test_sphere_bounces_on_triangle_plate_like_on_plane():
-    import jax
     from jaxdem import simulate
     from jaxdem.params import make_params
     from jaxdem.state import make_state

@@ -1,11 +1,9 @@
 """float32 (default) and float64 agree on a short run."""
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from jaxdem import simulate
-from jaxdem.params import make_params
 from jaxdem.scenarios import column
 
 

@@ -1,10 +1,8 @@
 """Bad input fails eagerly, before jit, with a ValueError naming the field; no recompilation."""
 
-import math
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 import pytest
 
 from jaxdem import simulate

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import __version__, measure, packing
-from ..contact.capillary import capillary_range, vol_from_saturation
+from ..contact.capillary import vol_from_saturation
 from ..io import TrajectoryWriter, write_summary
 from ..neighbors import remap_history
 from ..simulate import (SimulationError, advance_batched, check_range, kinetic_energy, resolve_params, run)
@@ -48,7 +48,13 @@ PARAMETERS = {
 
 
 def _plug(scale, seed, sv, params, dtype, progress):
-    """Settle a capillary-bonded plug in the ring on a plate; returns positions, radii, the state."""
+    """Settle the plug in the ring on a plate, dry; returns the state and config.
+
+    The paper prepares its specimens at a controlled dry density (1410 kg/m^3, e = 0.88) before
+    wetting them; poured with bridges already active, grains stick on first touch and the plug
+    stays far looser (e near 3 measured at small scale), so the bridges are switched on only at
+    the impact state, where VOL follows from this plug's porosity (eqs. 14-15).
+    """
     R = 0.5 * sv["specimen_diameter"]
     H = sv["specimen_height"]
     mean_mass = packing.mean_volume("river_sand", sv["size_scale"]) * float(params.density)
@@ -59,7 +65,7 @@ def _plug(scale, seed, sv, params, dtype, progress):
                        cylinders=[dict(base=(0, 0, 0), axis=(0, 0, 1), radius=R, length=top)])
     m = 1.1 * R
     state, config = make_state(x, r, walls=walls, box_lo=(-m, -m, -2 * float(r.max())), box_hi=(m, m, top),
-                               dtype=dtype, capillary=True, params=params)
+                               dtype=dtype)
     p = resolve_params(params, r)
     if sv["prep_time"] > 0:
         state, config, _ = run(state, p, config, int(math.ceil(sv["prep_time"] / float(p.dt))), chunk=5000,
@@ -74,8 +80,10 @@ def _specimen_stats(state, sv):
     vol_solid = float(np.sum(4.0 / 3.0 * np.pi * r**3))
     vol_total = math.pi * R * R * height
     porosity = 1.0 - vol_solid / vol_total
-    nc = sv["coordination"] or measure.coordination_number(x, r, state.pairs.i, state.pairs.j)
-    return {"plug_height_mm": height * 1e3, "porosity": porosity, "coordination_number": nc,
+    nc_measured = measure.coordination_number(x, r, state.pairs.i, state.pairs.j)
+    nc = sv["coordination"] or nc_measured
+    return {"plug_height_mm": height * 1e3, "porosity": porosity, "void_ratio": porosity / (1.0 - porosity),
+            "coordination_number": nc, "coordination_number_measured": nc_measured,
             "mean_radius_m": float(r.mean()), "specimen_volume_m3": vol_total, "particle_count": len(r),
             "dry_mass_g": vol_solid * 2650.0 * 1e3}
 

@@ -8,6 +8,7 @@ and angle of repose (flank fit of the radial profile, spec PHYSICS 9), the profi
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 
@@ -16,7 +17,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import __version__, measure, packing
-from ..contact.model import zero_history
 from ..io import TrajectoryWriter, write_summary
 from ..neighbors import _pair_key
 from ..simulate import kinetic_energy, resolve_params, run
@@ -107,10 +107,11 @@ def run_slump(out: str, scale: str = "small", seed: int = 0, dtype: str = "float
     clock = Clock()
     state, config, params, sv = build(scale, seed, dtype, progress, **overrides)
     prepare_out(out)
-    R, H = 0.5 * sv["tube_diameter"], sv["fill_height"]
+    H = sv["fill_height"]
     walls = state.walls
     # Start the lift: the tube gets its constant upward velocity.
-    state = state.replace(walls=walls.__class__(**{**walls.__dict__, "cyl_velocity": jnp.zeros_like(walls.cyl_velocity).at[:, 2].set(sv["lift_speed"])}))
+    state = state.replace(walls=dataclasses.replace(
+        walls, cyl_velocity=jnp.zeros_like(walls.cyl_velocity).at[:, 2].set(sv["lift_speed"])))
     dt = float(params.dt)
     n = state.n
     ke_fn = lambda s: kinetic_energy(s, params)
