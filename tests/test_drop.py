@@ -74,3 +74,15 @@ def test_cli_sweep(tmp_path):
                        capture_output=True, text=True, cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     assert r.returncode == 0, r.stderr[-2000:]
     assert (tmp_path / "table.csv").read_text().count("\n") == 3
+
+
+@pytest.mark.slow
+def test_small_scale_trends_follow_the_paper(tmp_path):
+    """Paper section 4.2: higher saturation and lower contact angle give a higher pile (h = 25 cm).
+
+    About 15 minutes on 2 CPU cores: `python -m pytest -m slow tests/test_drop.py`.
+    """
+    rows = drop.sweep(str(tmp_path), [0.05, 0.3], [10.0, 80.0], [25.0], progress=False, max_time=0.04, coordination=5.5)
+    H = {(r["saturation"], r["contact_angle_deg"]): r["pile_height_mm"] for r in rows}
+    assert H[(0.3, 10.0)] > H[(0.05, 10.0)]
+    assert H[(0.3, 10.0)] > H[(0.3, 80.0)]
