@@ -33,6 +33,10 @@ class NeighborSpec:
       candidate_capacity: Capacity of jax-md's candidate list, or 0 for jax-md's own choice.
       wall_capacity: Capacity of the (particle, wall) candidate list (static).
       cell_extra_capacity: Extra per-cell slots of jax-md's cell list (grown on overflow).
+      range_scales_with_volume: The range is a capillary rupture distance computed for two r_max
+        grains; a pair (r_i, r_j) then reaches only range * ((r_i^3 + r_j^3) / (2 r_max^3))^(1/3)
+        (d_crit ~ V^(1/3), V ~ r_i^3 + r_j^3, eqs. 13 and Lian et al. 1993), which keeps wet
+        pair lists of polydisperse sand much shorter.
     """
 
     box_lo: tuple
@@ -44,6 +48,7 @@ class NeighborSpec:
     candidate_capacity: int = 0
     wall_capacity: int = 0
     cell_extra_capacity: int = 0
+    range_scales_with_volume: bool = False
 
     @property
     def cutoff(self) -> float:
@@ -83,7 +88,8 @@ class PairList:
 
 def _fns_key(spec: NeighborSpec) -> NeighborSpec:
     # jax-md's functions depend only on the box and cutoffs, not on our capacities.
-    return dataclasses.replace(spec, pair_capacity=0, candidate_capacity=0, wall_capacity=0, cell_extra_capacity=0)
+    return dataclasses.replace(spec, pair_capacity=0, candidate_capacity=0, wall_capacity=0, cell_extra_capacity=0,
+                               range_scales_with_volume=False)
 
 
 @functools.lru_cache(maxsize=32)
@@ -113,7 +119,10 @@ def _compact(candidates, position, radius, active, spec: NeighborSpec, capacity:
     ii = jnp.where(valid, ci, 0)
     jj = jnp.where(valid, cj, 0)
     d = position[ii] - position[jj]
-    reach = radius[ii] + radius[jj] + spec.interaction_range + spec.skin
+    rng = spec.interaction_range
+    if spec.range_scales_with_volume:
+        rng = rng * jnp.cbrt((radius[ii] ** 3 + radius[jj] ** 3) / (2.0 * spec.r_max**3))
+    reach = radius[ii] + radius[jj] + rng + spec.skin
     valid = valid & (jnp.sum(d * d, axis=-1) < reach * reach) & active[ii] & active[jj]
     lo = jnp.minimum(ii, jj)
     hi = jnp.maximum(ii, jj)

@@ -178,10 +178,12 @@ def make_state(position, radius, *, velocity=None, angular_velocity=None, walls:
         skin = 0.25 * rmax
     if not skin > 0:
         raise ValueError(f"Field 'skin' = {skin} [m] must be > 0")
+    volume_scaled = False
     if capillary and params is not None:
         from .contact.capillary import capillary_range
-        interaction_range = max(float(interaction_range),
-                                capillary_range(rmax, float(params.VOL), float(params.contact_angle)))
+        cap = capillary_range(rmax, float(params.VOL), float(params.contact_angle))
+        volume_scaled = cap >= float(interaction_range)
+        interaction_range = max(float(interaction_range), cap)
     if interaction_range < 0:
         raise ValueError(f"Field 'interaction_range' = {interaction_range} [m] must be >= 0")
 
@@ -201,7 +203,7 @@ def make_state(position, radius, *, velocity=None, angular_velocity=None, walls:
                 f"Field 'position' [m]: particle {p} overlaps wall {wi} by {ov[p, wi]:.3g} of its radius "
                 f"(tolerance {wall_overlap_tolerance}); move it out of the wall before starting")
     spec = _nb.NeighborSpec(box_lo=box_lo, box_hi=box_hi, r_max=rmax, interaction_range=float(interaction_range),
-                            skin=float(skin), pair_capacity=0)
+                            skin=float(skin), pair_capacity=0, range_scales_with_volume=volume_scaled)
     pairs, spec = _nb.allocate(xj, rj, active, spec, walls=walls)
     config = Config(neighbors=spec, rolling=rolling, rotation=rotation, capillary=capillary, dtype=dtype)
     state = State(

@@ -144,3 +144,25 @@ def test_pull_beyond_max_capillary_force_separates():
     f0 = 2 * math.pi * r * G * math.cos(TH)
     gap, _, _ = _pulled_pair(1.2 * f0)
     assert gap > contact.capillary_range(r, 0.16, TH)  # ruptured and flying apart
+
+
+def test_wet_pair_list_covers_every_bridge_with_per_pair_reach():
+    from jaxdem.params import make_params
+    from jaxdem.state import make_state
+
+    rng = np.random.default_rng(3)
+    x = rng.uniform(-1.2e-3, 1.2e-3, (300, 3))
+    r = rng.choice([0.13e-3, 0.23e-3], 300)
+    p = make_params(VOL=0.5, contact_angle=math.radians(80))
+    s, c = make_state(x, r, capillary=True, params=p, box_lo=(-2e-3,) * 3, box_hi=(2e-3,) * 3)
+    assert c.neighbors.range_scales_with_volume
+    listed = {(int(i), int(j)) for i, j in zip(np.asarray(s.pairs.i), np.asarray(s.pairs.j)) if i < 300}
+    d = np.linalg.norm(x[:, None] - x[None], axis=-1) - r[:, None] - r[None]
+    V = 4 / 3 * math.pi * (r[:, None] ** 3 + r[None] ** 3) * 0.5 / 10
+    dcrit = (1 + math.radians(80) / 2) * V ** (1 / 3)
+    ii, jj = np.nonzero(np.triu(d <= dcrit, 1))
+    bridged = set(zip(ii.tolist(), jj.tolist()))
+    assert len(bridged) > 100 and bridged <= listed
+    # ... and shorter than with the uniform (largest) range.
+    uniform = np.triu(d <= c.neighbors.interaction_range + c.neighbors.skin, 1).sum()
+    assert len(listed) < uniform
