@@ -98,3 +98,48 @@ def packing_fraction_cylinder(position, radius, cyl_radius: float, z_lo: float, 
     sel = keep & (x[:, 2] >= z_lo) & (x[:, 2] <= z_hi) & (np.hypot(x[:, 0], x[:, 1]) <= cyl_radius)
     vol = np.sum(4.0 / 3.0 * np.pi * r[sel] ** 3)
     return float(vol / (np.pi * cyl_radius**2 * (z_hi - z_lo)))
+
+
+def soft_radial_profile(position, radius, bin_width: float, n_bins: int, temperature: float, edge_softness: float):
+    """Differentiable radial surface profile [m] (jax): per bin a soft maximum of grain tops.
+
+    h_b = T log sum_i m_ib exp(top_i / T), with soft bin memberships m_ib (sigmoids of width
+    `edge_softness` [m] at the bin edges). `temperature` T [m] sets how close the soft maximum is
+    to the hard one (h_b is at most T log(count) above it). Keep `edge_softness` below T /
+    tan(steepest slope): a neighbour bin's higher grains must not leak in. Returns (bin centres,
+    heights, membership mass per bin; a bin with mass < 1 is treated as empty by the fit).
+    """
+    import jax
+    import jax.numpy as jnp
+
+    x = jnp.asarray(position)
+    rho = jnp.sqrt(x[:, 0] ** 2 + x[:, 1] ** 2 + 1e-30)
+    top = x[:, 2] + jnp.asarray(radius)
+    edges = jnp.arange(n_bins + 1) * bin_width
+    # Membership sigma(a) sigma(-b) kept in log space: any floor eps would lift an empty bin to
+    # max(top) + T log(eps), and in float32 exp underflows long before top/T stops mattering.
+    ls = jax.nn.log_sigmoid
+    logm = ls((rho[:, None] - edges[None, :-1]) / edge_softness) + ls(-(rho[:, None] - edges[None, 1:]) / edge_softness)
+    h = temperature * jax.scipy.special.logsumexp(top[:, None] / temperature + logm, axis=0)
+    mass = jnp.sum(jnp.exp(logm), axis=0)
+    h = jnp.where(mass > 1e-3, h, 0.0)
+    return 0.5 * (edges[1:] + edges[:-1]), h, mass
+
+
+def soft_angle_of_repose(centres, heights, mass, lo: float = 0.2, hi: float = 0.8, softness: float = 0.02):
+    """Differentiable flank angle [deg] (jax): weighted least squares over occupied bins whose
+    height lies softly between `lo` and `hi` times the top (`softness`: fraction of the top)."""
+    import jax
+    import jax.numpy as jnp
+
+    c = jnp.asarray(centres)
+    occupied = jax.nn.sigmoid((jnp.asarray(mass) - 1.0) / 0.25)
+    h = jnp.asarray(heights) * occupied
+    top = jnp.max(h)
+    s = softness * top
+    w = occupied * jax.nn.sigmoid((hi * top - h) / s) * jax.nn.sigmoid((h - lo * top) / s)
+    wsum = jnp.sum(w)
+    cm = jnp.sum(w * c) / wsum
+    hm = jnp.sum(w * h) / wsum
+    slope = jnp.sum(w * (c - cm) * (h - hm)) / jnp.sum(w * (c - cm) ** 2)
+    return jnp.degrees(jnp.arctan(-slope))

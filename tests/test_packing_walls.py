@@ -98,3 +98,19 @@ def test_sphere_bounces_on_triangle_plate_like_on_plane():
     assert out[0][0][2] > 0.03  # it bounced
     np.testing.assert_allclose(out[1][0], out[0][0], rtol=1e-4, atol=1e-6)
     np.testing.assert_allclose(out[1][1], out[0][1], rtol=1e-4, atol=1e-3)  # spin ~30 rad/s
+
+
+@pytest.mark.parametrize("angle,R_top", [(21.3, 0.0), (30.0, 0.0), (23.1, 4e-3)])
+def test_differentiable_angle_estimator_bias_and_gradients(angle, R_top):
+    import jax
+    import jax.numpy as jnp
+
+    x, r = _cone(angle, 7e-3, R_top)
+    c, h = measure.radial_profile(x, r, bin_width=0.5e-3, r_max=0.02)
+    hard, _ = measure.angle_of_repose(c, h)
+    f = lambda xx: measure.soft_angle_of_repose(*measure.soft_radial_profile(xx, r, 0.5e-3, 40, 2e-5, 1e-5))
+    soft = float(f(jnp.asarray(x, jnp.float32)))
+    # Documented bias of the soft estimator against the hard one on known shapes: < 1.5 deg.
+    assert abs(soft - hard) < 1.5, (soft, hard)
+    g = jax.grad(f)(jnp.asarray(x, jnp.float32))
+    assert np.all(np.isfinite(np.asarray(g))) and float(jnp.abs(g).max()) > 0
