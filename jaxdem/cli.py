@@ -75,6 +75,9 @@ def main(argv=None) -> int:
     b.add_argument("--particles", type=int, default=32000, help="number of grains (river sand, 14 mm tube)")
     b.add_argument("--steps", type=int, default=2000, help="timed steps")
     b.add_argument("--float64", action="store_true", help="double precision")
+    b.add_argument("--liggghts-dump", default=None, help="start from a column settled by LIGGGHTS (text dump "
+                   "id radius x y z ...; see benchmarks/liggghts_dump.in) instead of preparing one (slow on a CPU: "
+                   "the 32,000-grain preparation takes hours there; it is cached in ~/.cache/jaxdem)")
     args = ap.parse_args(argv)
     try:
         if getattr(args, "float64", False):
@@ -105,7 +108,7 @@ def main(argv=None) -> int:
         elif args.command == "bench":
             from .bench import bench_main
 
-            print(json.dumps(bench_main(args.particles, args.steps, dtype)))
+            print(json.dumps(bench_main(args.particles, args.steps, dtype, liggghts_dump=args.liggghts_dump)))
     except ValueError as e:
         print(f"jaxdem: error: {e}", file=sys.stderr)
         return 2
