@@ -32,3 +32,39 @@ def test_forward_derivative_matches_central_differences(name, value):
         fd = (f(value + h) - f(value - h)) / (2 * h)
         assert abs(float(der)) > 0
         assert float(der) == pytest.approx(float(fd), rel=1e-3, abs=1e-12)
+
+
+def test_forward_derivative_wrt_fricr_rolling_sphere():
+    with jax.enable_x64(True):
+        walls, n = incline(10.0)
+        R = 2e-4
+        state, config = make_state([n * R * 0.99999], [R], walls=walls, dtype="float64", **BOX)
+        p = simulate.resolve_params(make_params(jnp.float64, frics=0.9, fricd=0.9), state.radius)
+
+        def f(v):
+            s = simulate.rollout(state, p.replace(fricr=v), config, 1500)
+            return s.position[0, 0]
+
+        val, der = jax.jvp(f, (jnp.float64(0.1),), (jnp.float64(1.0),))
+        fd = (f(0.1 + 1e-4) - f(0.1 - 1e-4)) / 2e-4
+        assert float(der) < 0  # more rolling resistance, less travel
+        assert float(der) == pytest.approx(float(fd), rel=1e-3)
+
+
+def test_forward_derivative_wrt_fric_grain_pair():
+    with jax.enable_x64(True):
+        r = 2e-4
+        # Oblique collision of two grains: the Coulomb cap sets the spin they leave with.
+        state, config = make_state([[-r * 1.01, 0, 0], [r * 1.01, 1.2e-4, 0]], [r, r],
+                                   velocity=[[0.2, 0, 0], [-0.2, 0, 0]], dtype="float64", **BOX)
+        p = simulate.resolve_params(make_params(jnp.float64, gravity=(0, 0, 0)), state.radius)
+
+        def f(v):
+            s = simulate.rollout(state, p.replace(fric=v), config, 1500)
+            return s.angular_velocity[0, 2]
+
+        # fric small enough that the contact slides (a sticking contact does not depend on fric).
+        val, der = jax.jvp(f, (jnp.float64(0.05),), (jnp.float64(1.0),))
+        fd = (f(0.05 + 1e-5) - f(0.05 - 1e-5)) / 2e-5
+        assert abs(float(der)) > 0
+        assert float(der) == pytest.approx(float(fd), rel=1e-3)
