@@ -86,3 +86,26 @@ def test_small_scale_trends_follow_the_paper(tmp_path):
     H = {(r["saturation"], r["contact_angle_deg"]): r["pile_height_mm"] for r in rows}
     assert H[(0.3, 10.0)] > H[(0.05, 10.0)]
     assert H[(0.3, 10.0)] > H[(0.3, 80.0)]
+
+
+def test_batched_overflow_regrows_and_matches_single_run():
+    import dataclasses
+    import jax
+    import jax.numpy as jnp
+    from jaxdem import neighbors, simulate
+    from jaxdem.contact.model import zero_history
+    from jaxdem.scenarios import column
+
+    state, config, p, _ = column.build("small", n_particles=120, drop_velocity=1.0)
+    ref, _, _ = simulate.run(state, p, config, 2000, chunk=1000, progress=False)
+    small = dataclasses.replace(config.neighbors, pair_capacity=8)
+    pl, small = neighbors.allocate(state.position, state.radius, state.active, small, walls=state.walls,
+                                   capacity_factor=0.0, min_pairs_per_particle=0.0)
+    st = state.replace(pairs=dataclasses.replace(pl, overflow=jnp.asarray(False)),
+                       pair_history=zero_history((small.pair_capacity,), jnp.float32))
+    cfg = dataclasses.replace(config, neighbors=small)
+    states = drop._stack([st, st])
+    pb = drop._stack([p, p])
+    out, cfg2, info = drop._run_batched(states, pb, cfg, 2000, 1000, lambda b: None, False, lambda b: False)
+    assert info["regrows"] >= 1 and cfg2.neighbors.pair_capacity > 8
+    np.testing.assert_allclose(np.asarray(out.position[1]), np.asarray(ref.position), atol=1e-9)

@@ -178,17 +178,53 @@ def _shard(tree, n):
     return jax.tree_util.tree_map(lambda a: jax.device_put(a, NamedSharding(mesh, PartitionSpec("batch"))), tree)
 
 
+def grow_batched(states, config, factor: float = 1.6):
+    """Larger shared capacities for a batch, every member's lists rebuilt and histories carried.
+
+    Members must share static shapes, so one jax-md candidate list (allocated for the member
+    with the most candidates) serves as the template that every member is rebuilt into.
+    """
+    from ..neighbors import allocate
+    from ..simulate import rebuild_state
+
+    spec = config.neighbors
+    spec = dataclasses.replace(spec, pair_capacity=int(spec.pair_capacity * factor) + 64,
+                               wall_capacity=int(spec.wall_capacity * factor) + 64,
+                               candidate_capacity=int(spec.candidate_capacity * factor) + 64,
+                               cell_extra_capacity=max(2, 2 * spec.cell_extra_capacity))
+    B = states.position.shape[0]
+    members = [_member(states, k) for k in range(B)]
+    built = [allocate(m.position, m.radius, m.active, spec, walls=m.walls, capacity_factor=factor) for m in members]
+    spec = dataclasses.replace(spec, pair_capacity=max(b[1].pair_capacity for b in built),
+                               wall_capacity=max(b[1].wall_capacity for b in built),
+                               candidate_capacity=max(b[1].candidate_capacity for b in built),
+                               cell_extra_capacity=max(b[1].cell_extra_capacity for b in built))
+    template = max((b[0].candidates for b in built), key=lambda c: c.idx.shape[1])
+    config = dataclasses.replace(config, neighbors=spec)
+    out = []
+    for m in members:
+        pairs = dataclasses.replace(m.pairs, candidates=template, overflow=jnp.asarray(False))
+        out.append(jax.jit(rebuild_state, static_argnums=1)(m.replace(pairs=pairs), config))
+    if any(bool(o.pairs.overflow) for o in out):
+        return grow_batched(_stack(out), config, factor)
+    return _stack(out), config
+
+
 def _run_batched(states, params_b, config, n_steps, chunk, on_chunk, progress, stop_when):
-    """Host loop of a batch: chunked `advance_batched`, overflow re-run, output, progress."""
+    """Host loop of a batch: chunked `advance_batched`, overflow re-run with grown capacities,
+    output, progress. Returns (states, config, info)."""
     n = states.position.shape[0] * states.position.shape[1]
-    done, t0 = 0, time.perf_counter()
+    done, t0, regrows = 0, time.perf_counter(), 0
     while done < n_steps:
         k = min(chunk, n_steps - done)
         new = advance_batched(states, params_b, config, jnp.asarray(k, jnp.int32))
         bits = int(np.bitwise_or.reduce(np.asarray(new.status)))
         if bits & Status.NEIGHBOR_OVERFLOW:
-            raise SimulationError("neighbour overflow in a batched run: raise the capacities (pair_capacity) and re-run; "
-                                  "no contacts were dropped")
+            regrows += 1
+            if regrows > 8:
+                raise SimulationError("neighbour lists keep overflowing in a batched run after 8 regrowths")
+            states, config = grow_batched(states, config)
+            continue
         states = new
         done += k
         on_chunk(states)
@@ -204,7 +240,8 @@ def _run_batched(states, params_b, config, n_steps, chunk, on_chunk, progress, s
     if progress:
         sys.stderr.write("\n")
     el = time.perf_counter() - t0
-    return states, {"steps": done, "wall_time_s": el, "particle_steps_per_s": done * n / el if el else float("nan")}
+    return states, config, {"steps": done, "wall_time_s": el, "regrows": regrows,
+                            "particle_steps_per_s": done * n / el if el else float("nan")}
 
 
 def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(25.0,), scale: str = "small",
@@ -278,7 +315,7 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
 
     on_chunk(states)
     chunk = max(1, int(round(sv["output_interval"] / dt)))
-    states, info = _run_batched(states, params_b, config, int(math.ceil(sv["max_time"] / dt)), chunk, on_chunk, progress,
+    states, config, info = _run_batched(states, params_b, config, int(math.ceil(sv["max_time"] / dt)), chunk, on_chunk, progress,
                                 lambda b: bool(np.all(np.asarray(ke_b(b, params_b)) < rest)))
     for w in writers:
         w.close()
