@@ -77,12 +77,17 @@ def test_cli_sweep(tmp_path):
 
 
 @pytest.mark.slow
-def test_small_scale_trends_follow_the_paper(tmp_path):
+def test_reduced_scale_trends_follow_the_paper(tmp_path):
     """Paper section 4.2: higher saturation and lower contact angle give a higher pile (h = 25 cm).
 
-    About 15 minutes on 2 CPU cores: `python -m pytest -m slow tests/test_drop.py`.
+    Paper-size grains (size_scale 1) in a smaller plug, about 1,400 grains: coarse grains weaken
+    capillary cohesion against inertia by size_scale^2 (the Bond number), and at size_scale 2 the
+    plug splashes completely (measured: no grain left within 1 mm of the centre for S = 0.05-0.2).
+    Not yet run to completion (estimated over an hour on 2 CPU cores):
+    `python -m pytest -m slow tests/test_drop.py`.
     """
-    rows = drop.sweep(str(tmp_path), [0.05, 0.3], [10.0, 80.0], [25.0], progress=False, max_time=0.04, coordination=5.5)
+    rows = drop.sweep(str(tmp_path), [0.05, 0.3], [10.0, 80.0], [25.0], progress=False, max_time=0.04, coordination=5.5,
+                      size_scale=1.0, specimen_diameter=5e-3, specimen_height=3e-3)
     H = {(r["saturation"], r["contact_angle_deg"]): r["pile_height_mm"] for r in rows}
     assert H[(0.3, 10.0)] > H[(0.05, 10.0)]
     assert H[(0.3, 10.0)] > H[(0.3, 80.0)]

@@ -34,7 +34,8 @@ PARAMETERS = {
     "specimen_diameter": ScenarioParam(7.0e-3, 14.0e-3, "m", "diameter of the ring that shapes the plug"),
     "specimen_height": ScenarioParam(4.0e-3, 8.0e-3, "m", "length of the ring (plug height)"),
     "dry_density": ScenarioParam(1410.0, 1410.0, "kg/m^3", "dry density of the plug (sets the grain count: 1.74 g at full scale)"),
-    "size_scale": ScenarioParam(2.0, 1.0, "-", "factor on every grain diameter"),
+    "size_scale": ScenarioParam(2.0, 1.0, "-", "factor on every grain diameter (capillary cohesion against "
+                                "inertia falls as 1/size_scale^2: use 1 for wet trends)"),
     "n_particles": ScenarioParam(0, 0, "-", "grain count; 0 = from dry_density and the ring volume"),
     "saturation": ScenarioParam(0.10, 0.10, "-", "water saturation S in (0, 1), eqs. (14)-(15)"),
     "coordination": ScenarioParam(0.0, 0.0, "-", "nc of eq. (15); 0 = measured on the prepared plug"),
