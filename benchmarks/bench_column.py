@@ -3,6 +3,9 @@
 Prints one JSON line: particle-steps per second, peak memory, contact and pair counts.
 Usage: python benchmarks/bench_column.py [--particles N] [--steps N] [--float64]
 For the LIGGGHTS 3.8 reference on the same machine: bash ../shared/peers/liggghts/timed.sh 2000 2
+Same grains in both codes (after timed.sh has cached the settled column):
+  d=$(mktemp -d) && cp benchmarks/liggghts_dump.in $d && ln -s ~/.cache/jaxdem-liggghts/column.settled.restart $d/ \
+    && (cd $d && liggghts -in liggghts_dump.in) && python benchmarks/bench_column.py --liggghts-dump $d/column_settled.dump
 """
 
 import argparse
