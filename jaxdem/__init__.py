@@ -19,7 +19,7 @@ _LAZY = {
     "SimulationError": "simulate",
 }
 _SUBMODULES = {"contact", "params", "state", "walls", "neighbors", "forces", "integrate", "simulate",
-               "packing", "io", "measure", "scenarios", "cli"}
+               "packing", "io", "measure", "scenarios", "cli", "batch", "bench"}
 
 __all__ = sorted(_LAZY) + ["enable_float64", "__version__"]
 

@@ -28,7 +28,7 @@ from .walls import advance_walls
 
 __all__ = ["SimulationError", "default_time_step", "critical_time_step", "resolve_params", "step", "rollout",
            "advance", "run", "kinetic_energy", "grow_capacity",
-           "batched_step", "advance_batched", "dynamics_step", "rebuild_state"]
+           "batched_step", "advance_batched", "dynamics_step", "rebuild_state", "host_loop"]
 
 
 class SimulationError(RuntimeError):
@@ -258,7 +258,21 @@ def run(state: State, params: Params, config: Config, n_steps: int, *, chunk: in
     # Validates every field and refuses an unstable dt before anything is compiled.
     params = resolve_params(params, state.radius)
     check_range(state, params, config)
-    prog = _Progress(n_steps, state.n, progress, label)
+    return host_loop(state, config, n_steps, chunk,
+                     advance_fn=lambda s, c, k: advance(s, params, c, k), grow_fn=grow_capacity,
+                     n_particles=state.n, on_chunk=on_chunk, progress=progress, label=label, stop_when=stop_when)
+
+
+def host_loop(state, config: Config, n_steps: int, chunk: int, *, advance_fn, grow_fn, n_particles: int,
+              on_chunk=None, progress: bool = True, label: str = "jaxdem", stop_when=None):
+    """The chunked host loop shared by single and batched runs.
+
+    `advance_fn(state, config, k)` runs k steps in jit; `grow_fn(state, config)` enlarges the
+    capacities. A chunk whose status has the overflow bit is re-run from its start after
+    growing (no contact is ever dropped); a non-finite state stops the run after `on_chunk` has
+    written it. `state` may carry a leading batch axis (status bits are OR-ed over it).
+    """
+    prog = _Progress(n_steps, n_particles, progress, label)
     done = 0
     regrows = 0
     t_start = _time.perf_counter()
@@ -266,30 +280,31 @@ def run(state: State, params: Params, config: Config, n_steps: int, *, chunk: in
     while done < n_steps:
         k = min(chunk, n_steps - done)
         t0 = _time.perf_counter()
-        new = advance(state, params, config, jnp.asarray(k, jnp.int32))
-        bits = int(new.status)
+        new = advance_fn(state, config, jnp.asarray(k, jnp.int32))
+        bits = int(np.bitwise_or.reduce(np.asarray(new.status).reshape(-1)))
         t_compute += _time.perf_counter() - t0
         if bits & Status.NEIGHBOR_OVERFLOW:
             regrows += 1
             if regrows > 8:
                 raise SimulationError("neighbour list keeps overflowing after 8 regrowths")
-            state, config = grow_capacity(state, config)
+            state, config = grow_fn(state, config)
             continue
         state = new
         done += k
         if on_chunk is not None:
             on_chunk(state)
         if bits & Status.NONFINITE:
-            raise SimulationError(f"state became non-finite near step {int(state.step)} "
-                                  f"(t = {float(state.time):.4g} s): {Status.describe(bits)}")
-        lost = int(state.n - int(jnp.sum(state.active)))
-        prog(done, float(state.time), f"lost {lost}" if lost else "")
+            raise SimulationError(f"state became non-finite near step {int(np.max(np.asarray(state.step)))} "
+                                  f"(t = {float(np.max(np.asarray(state.time))):.4g} s): {Status.describe(bits)}")
+        lost = int(np.asarray(state.active).size - int(jnp.sum(state.active)))
+        prog(done, float(np.max(np.asarray(state.time))), f"lost {lost}" if lost else "")
         if stop_when is not None and stop_when(state):
             prog.total = done
-            prog(done, float(state.time))
+            prog(done, float(np.max(np.asarray(state.time))))
             break
     wall = _time.perf_counter() - t_start
+    bits = int(np.bitwise_or.reduce(np.asarray(state.status).reshape(-1)))
     info = {"wall_time_s": wall, "compute_time_s": t_compute, "steps": done, "regrows": regrows,
-            "particle_steps_per_s": done * state.n / wall if wall > 0 else float("nan"),
-            "status": Status.describe(int(state.status)), "lost_particles": int(state.n - int(jnp.sum(state.active)))}
+            "particle_steps_per_s": done * n_particles / wall if wall > 0 else float("nan"),
+            "status": Status.describe(bits), "lost_particles": int(np.asarray(state.active).size - int(jnp.sum(state.active)))}
     return state, config, info

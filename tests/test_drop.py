@@ -95,7 +95,6 @@ def test_reduced_scale_trends_follow_the_paper(tmp_path):
 
 def test_batched_overflow_regrows_and_matches_single_run():
     import dataclasses
-    import jax
     import jax.numpy as jnp
     from jaxdem import neighbors, simulate
     from jaxdem.contact.model import zero_history
@@ -109,8 +108,9 @@ def test_batched_overflow_regrows_and_matches_single_run():
     st = state.replace(pairs=dataclasses.replace(pl, overflow=jnp.asarray(False)),
                        pair_history=zero_history((small.pair_capacity,), jnp.float32))
     cfg = dataclasses.replace(config, neighbors=small)
-    states = drop._stack([st, st])
-    pb = drop._stack([p, p])
-    out, cfg2, info = drop._run_batched(states, pb, cfg, 2000, 1000, lambda b: None, False, lambda b: False)
+    from jaxdem import batch
+    states = batch.stack([st, st])
+    pb = batch.stack([p, p])
+    out, cfg2, info = batch.run_batched(states, pb, cfg, 2000, chunk=1000, progress=False)
     assert info["regrows"] >= 1 and cfg2.neighbors.pair_capacity > 8
     np.testing.assert_allclose(np.asarray(out.position[1]), np.asarray(ref.position), atol=1e-9)

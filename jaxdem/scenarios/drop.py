@@ -14,8 +14,6 @@ import itertools
 import json
 import math
 import os
-import sys
-import time
 
 import jax
 import jax.numpy as jnp
@@ -25,7 +23,8 @@ from .. import __version__, measure, packing
 from ..contact.capillary import vol_from_saturation
 from ..io import TrajectoryWriter, write_summary
 from ..neighbors import remap_history
-from ..simulate import (SimulationError, advance_batched, check_range, kinetic_energy, resolve_params, run)
+from ..batch import member as _member, run_batched, shard as _shard, stack as _stack
+from ..simulate import check_range, kinetic_energy, resolve_params, run
 from ..state import State, Status, make_state
 from ..walls import make_walls
 from ._common import Clock, ScenarioParam, make_physics, prepare_out, resolve, split_overrides
@@ -161,90 +160,6 @@ def top_view_png(path, x, r, active, extent=0.12, title=""):
     fig.tight_layout(); fig.savefig(path); plt.close(fig)
 
 
-def _stack(states):
-    return jax.tree_util.tree_map(lambda *a: jnp.stack(a), *states)
-
-
-def _member(states, k):
-    return jax.tree_util.tree_map(lambda a: a[k], states)
-
-
-def _shard(tree, n):
-    devs = jax.devices()
-    if len(devs) < 2 or n % len(devs):
-        return tree
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec
-
-    mesh = Mesh(np.array(devs), ("batch",))
-    return jax.tree_util.tree_map(lambda a: jax.device_put(a, NamedSharding(mesh, PartitionSpec("batch"))), tree)
-
-
-def grow_batched(states, config, factor: float = 1.6):
-    """Larger shared capacities for a batch, every member's lists rebuilt and histories carried.
-
-    Members must share static shapes, so one jax-md candidate list (allocated for the member
-    with the most candidates) serves as the template that every member is rebuilt into.
-    """
-    from ..neighbors import allocate
-    from ..simulate import rebuild_state
-
-    spec = config.neighbors
-    spec = dataclasses.replace(spec, pair_capacity=int(spec.pair_capacity * factor) + 64,
-                               wall_capacity=int(spec.wall_capacity * factor) + 64,
-                               candidate_capacity=int(spec.candidate_capacity * factor) + 64,
-                               cell_extra_capacity=max(2, 2 * spec.cell_extra_capacity))
-    B = states.position.shape[0]
-    members = [_member(states, k) for k in range(B)]
-    built = [allocate(m.position, m.radius, m.active, spec, walls=m.walls, capacity_factor=factor) for m in members]
-    spec = dataclasses.replace(spec, pair_capacity=max(b[1].pair_capacity for b in built),
-                               wall_capacity=max(b[1].wall_capacity for b in built),
-                               candidate_capacity=max(b[1].candidate_capacity for b in built),
-                               cell_extra_capacity=max(b[1].cell_extra_capacity for b in built))
-    template = max((b[0].candidates for b in built), key=lambda c: c.idx.shape[1])
-    config = dataclasses.replace(config, neighbors=spec)
-    out = []
-    for m in members:
-        pairs = dataclasses.replace(m.pairs, candidates=template, overflow=jnp.asarray(False))
-        out.append(jax.jit(rebuild_state, static_argnums=1)(m.replace(pairs=pairs), config))
-    if any(bool(o.pairs.overflow) for o in out):
-        return grow_batched(_stack(out), config, factor)
-    return _stack(out), config
-
-
-def _run_batched(states, params_b, config, n_steps, chunk, on_chunk, progress, stop_when):
-    """Host loop of a batch: chunked `advance_batched`, overflow re-run with grown capacities,
-    output, progress. Returns (states, config, info)."""
-    n = states.position.shape[0] * states.position.shape[1]
-    done, t0, regrows = 0, time.perf_counter(), 0
-    while done < n_steps:
-        k = min(chunk, n_steps - done)
-        new = advance_batched(states, params_b, config, jnp.asarray(k, jnp.int32))
-        bits = int(np.bitwise_or.reduce(np.asarray(new.status)))
-        if bits & Status.NEIGHBOR_OVERFLOW:
-            regrows += 1
-            if regrows > 8:
-                raise SimulationError("neighbour lists keep overflowing in a batched run after 8 regrowths")
-            states, config = grow_batched(states, config)
-            continue
-        states = new
-        done += k
-        on_chunk(states)
-        if bits & Status.NONFINITE:
-            raise SimulationError(f"non-finite state in a batched run: {Status.describe(bits)}")
-        if progress:
-            el = time.perf_counter() - t0
-            sys.stderr.write(f"\r[drop sweep] step {done}/{n_steps}  t = {float(states.time[0]) * 1e3:.2f} ms  "
-                             f"{done * n / el:.3g} particle-steps/s   ")
-            sys.stderr.flush()
-        if stop_when(states):
-            break
-    if progress:
-        sys.stderr.write("\n")
-    el = time.perf_counter() - t0
-    return states, config, {"steps": done, "wall_time_s": el, "regrows": regrows,
-                            "particle_steps_per_s": done * n / el if el else float("nan")}
-
-
 def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(25.0,), scale: str = "small",
           seed: int = 0, dtype: str = "float32", progress: bool = True, pair_capacity_factor: float = 2.0,
           **overrides) -> list[dict]:
@@ -316,8 +231,9 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
 
     on_chunk(states)
     chunk = max(1, int(round(sv["output_interval"] / dt)))
-    states, config, info = _run_batched(states, params_b, config, int(math.ceil(sv["max_time"] / dt)), chunk, on_chunk, progress,
-                                lambda b: bool(np.all(np.asarray(ke_b(b, params_b)) < rest)))
+    states, config, info = run_batched(states, params_b, config, int(math.ceil(sv["max_time"] / dt)), chunk=chunk,
+                                       on_chunk=on_chunk, progress=progress, label="drop sweep",
+                                       stop_when=lambda b: bool(np.all(np.asarray(ke_b(b, params_b)) < rest)))
     for w in writers:
         w.close()
     rows = []

@@ -1,0 +1,83 @@
+"""Batches of runs: stack/unstack states, shard over devices, regrow shared capacities, host loop.
+
+A batch is a `State` (and `Params`) whose every leaf has a leading member axis; all members share
+one static `Config`. Stepping is `simulate.advance_batched` (one compilation for the batch, one
+shared neighbour schedule). Used by the drop-test sweeps and by ensemble calibration.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .simulate import advance_batched, host_loop, rebuild_state
+
+__all__ = ["stack", "member", "shard", "grow_batched", "run_batched"]
+
+
+def stack(trees):
+    """Stack a list of equally shaped pytrees (states or params) along a new leading axis."""
+    return jax.tree_util.tree_map(lambda *a: jnp.stack(a), *trees)
+
+
+def member(batch, k: int):
+    """Member k of a batch."""
+    return jax.tree_util.tree_map(lambda a: a[k], batch)
+
+
+def shard(batch, n: int):
+    """Place a batch of n members across the available devices (when n divides evenly)."""
+    devs = jax.devices()
+    if len(devs) < 2 or n % len(devs):
+        return batch
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    mesh = Mesh(np.array(devs), ("batch",))
+    return jax.tree_util.tree_map(lambda a: jax.device_put(a, NamedSharding(mesh, PartitionSpec("batch"))), batch)
+
+
+_rebuild = jax.jit(rebuild_state, static_argnums=1)
+
+
+def grow_batched(states, config, factor: float = 1.6):
+    """Larger shared capacities for a batch, every member's lists rebuilt and histories carried.
+
+    Members must share static shapes, so one jax-md candidate list (allocated for the member
+    with the most candidates) serves as the template that every member is rebuilt into.
+    """
+    from .neighbors import allocate
+
+    spec = config.neighbors
+    spec = dataclasses.replace(spec, pair_capacity=int(spec.pair_capacity * factor) + 64,
+                               wall_capacity=int(spec.wall_capacity * factor) + 64,
+                               candidate_capacity=int(spec.candidate_capacity * factor) + 64,
+                               cell_extra_capacity=max(2, 2 * spec.cell_extra_capacity))
+    B = states.position.shape[0]
+    members = [member(states, k) for k in range(B)]
+    built = [allocate(m.position, m.radius, m.active, spec, walls=m.walls, capacity_factor=factor) for m in members]
+    spec = dataclasses.replace(spec, pair_capacity=max(b[1].pair_capacity for b in built),
+                               wall_capacity=max(b[1].wall_capacity for b in built),
+                               candidate_capacity=max(b[1].candidate_capacity for b in built),
+                               cell_extra_capacity=max(b[1].cell_extra_capacity for b in built))
+    template = max((b[0].candidates for b in built), key=lambda c: c.idx.shape[1])
+    config = dataclasses.replace(config, neighbors=spec)
+    out = [_rebuild(m.replace(pairs=dataclasses.replace(m.pairs, candidates=template, overflow=jnp.asarray(False))),
+                    config) for m in members]
+    if any(bool(o.pairs.overflow) for o in out):
+        return grow_batched(stack(out), config, factor)
+    return stack(out), config
+
+
+def run_batched(states, params, config, n_steps: int, *, chunk: int = 1000, on_chunk=None, progress: bool = True,
+                label: str = "batch", stop_when=None):
+    """Chunked batched run with overflow regrowth, output and progress (see `simulate.host_loop`).
+
+    Returns (states, config, info).
+    """
+    n = int(np.prod(states.position.shape[:2]))
+    return host_loop(states, config, n_steps, chunk,
+                     advance_fn=lambda s, c, k: advance_batched(s, params, c, k), grow_fn=grow_batched,
+                     n_particles=n, on_chunk=on_chunk, progress=progress, label=label, stop_when=stop_when)
