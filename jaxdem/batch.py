@@ -50,11 +50,9 @@ def grow_batched(states, config, factor: float = 1.6):
     """
     from .neighbors import allocate
 
-    spec = config.neighbors
-    spec = dataclasses.replace(spec, pair_capacity=int(spec.pair_capacity * factor) + 64,
-                               wall_capacity=int(spec.wall_capacity * factor) + 64,
-                               candidate_capacity=int(spec.candidate_capacity * factor) + 64,
-                               cell_extra_capacity=max(2, 2 * spec.cell_extra_capacity))
+    from .neighbors import grown
+
+    spec = grown(config.neighbors, factor)
     B = states.position.shape[0]
     members = [member(states, k) for k in range(B)]
     built = [allocate(m.position, m.radius, m.active, spec, walls=m.walls, capacity_factor=factor) for m in members]

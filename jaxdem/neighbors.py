@@ -248,7 +248,8 @@ def rebuild(pairs: PairList, position, radius, active, walls, spec: NeighborSpec
                     wall_reference=walls)
 
 
-def _remap(old_key, new_key, new_valid, history):
+def remap_by_key(old_key, new_key, new_valid, history):
+    """Carry history rows from sorted `old_key` to `new_key` (matching keys keep values, others 0)."""
     pos = jnp.clip(jnp.searchsorted(old_key, new_key), 0, old_key.shape[0] - 1)
     found = (old_key[pos] == new_key) & new_valid
 
@@ -262,13 +263,13 @@ def _remap(old_key, new_key, new_valid, history):
 def remap_history(old: PairList, new: PairList, history: dict, n_particles: int) -> dict:
     """Carry per-pair history from `old` to `new`: same (i, j) keeps its values, new pairs get 0."""
     N = n_particles
-    return _remap(_pair_key(old.i, old.j, N), _pair_key(new.i, new.j, N), new.i < N, history)
+    return remap_by_key(_pair_key(old.i, old.j, N), _pair_key(new.i, new.j, N), new.i < N, history)
 
 
 def remap_wall_history(old: PairList, new: PairList, history: dict, n_particles: int, n_walls: int) -> dict:
     """Carry per-(particle, wall) history from `old` to `new` by key."""
     N = n_particles
-    return _remap(_wall_key(old.wall_p, old.wall_w, n_walls), _wall_key(new.wall_p, new.wall_w, n_walls),
+    return remap_by_key(_wall_key(old.wall_p, old.wall_w, n_walls), _wall_key(new.wall_p, new.wall_w, n_walls),
                   new.wall_p < N, history)
 
 
@@ -280,6 +281,14 @@ def needs_rebuild(pairs: PairList, position, spec: NeighborSpec, walls=None):
         from .walls import wall_displacement2
         d2 = jnp.maximum(d2, wall_displacement2(walls, pairs.wall_reference))
     return d2 > (0.5 * spec.skin) ** 2
+
+
+def grown(spec: NeighborSpec, factor: float = 1.6) -> NeighborSpec:
+    """`spec` with every capacity enlarged by `factor` (after an overflow)."""
+    return dataclasses.replace(spec, pair_capacity=int(spec.pair_capacity * factor) + 64,
+                               candidate_capacity=int(spec.candidate_capacity * factor) + 64,
+                               wall_capacity=int(spec.wall_capacity * factor) + 64,
+                               cell_extra_capacity=max(2, 2 * spec.cell_extra_capacity))
 
 
 def maybe_rebuild(pairs: PairList, history: dict, wall_history: dict, position, radius, active, walls,

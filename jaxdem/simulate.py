@@ -204,11 +204,7 @@ def advance(state: State, params: Params, config: Config, n_steps) -> State:
 
 def grow_capacity(state: State, config: Config, factor: float = 1.6) -> tuple[State, Config]:
     """Re-allocate the pair list with a larger capacity, carrying the history over (host)."""
-    spec = config.neighbors
-    spec = dataclasses.replace(spec, pair_capacity=int(spec.pair_capacity * factor) + 64,
-                               candidate_capacity=int(spec.candidate_capacity * factor) + 64,
-                               wall_capacity=int(spec.wall_capacity * factor) + 64,
-                               cell_extra_capacity=max(2, 2 * spec.cell_extra_capacity))
+    spec = _nb.grown(config.neighbors, factor)
     new_pairs, spec = _nb.allocate(state.position, state.radius, state.active, spec, walls=state.walls,
                                    capacity_factor=factor)
     hist = _nb.remap_history(state.pairs, new_pairs, state.pair_history, state.n)

@@ -18,7 +18,7 @@ import numpy as np
 
 from .. import __version__, measure, packing
 from ..io import TrajectoryWriter, write_summary
-from ..neighbors import _pair_key
+from ..neighbors import _pair_key, remap_by_key
 from ..simulate import kinetic_energy, resolve_params, run
 from ..state import State, make_state
 from ..walls import make_walls
@@ -61,11 +61,8 @@ def keep_subset(state: State, keep, walls, config_kw, params) -> tuple[State, ob
     order = np.argsort(ni.astype(np.int64) * (M + 1) + nj, kind="stable")
     old_key = _pair_key(jnp.asarray(ni[order], jnp.int32), jnp.asarray(nj[order], jnp.int32), M)
     new_key = _pair_key(new.pairs.i, new.pairs.j, M)
-    pos = jnp.clip(jnp.searchsorted(old_key, new_key), 0, old_key.shape[0] - 1)
-    found = (old_key[pos] == new_key) & (new.pairs.i < M)
-    hist = jax.tree_util.tree_map(
-        lambda h: jnp.where(found.reshape(found.shape + (1,) * (h.ndim - 1)), jnp.asarray(h)[order][pos], 0),
-        state.pair_history)
+    hist = remap_by_key(old_key, new_key, new.pairs.i < M,
+                        jax.tree_util.tree_map(lambda h: jnp.asarray(h)[order], state.pair_history))
     return new.replace(pair_history=hist), config
 
 
