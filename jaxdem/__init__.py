@@ -19,7 +19,8 @@ _LAZY = {
     "SimulationError": "simulate",
 }
 _SUBMODULES = {"contact", "params", "state", "walls", "neighbors", "forces", "integrate", "simulate",
-               "packing", "io", "measure", "scenarios", "cli", "batch", "bench"}
+               "packing", "io", "measure", "scenarios", "cli", "batch", "bench", "fem", "coupling",
+               "shpb_analysis", "calibrate"}
 
 __all__ = sorted(_LAZY) + ["enable_float64", "__version__"]
 

@@ -32,6 +32,10 @@ class ForceResult:
       wall_force: Force of the particles on each wall [N], (W, 3).
       max_overlap_ratio: Largest overlap / smaller radius over all contacts [-].
       n_contacts: Number of particle-particle contacts with overlap > 0.
+      wall_entry_force: Force of each (particle, wall) entry on its particle [N], (E, 3); the
+        wall feels the opposite (zero for entries out of contact).
+      wall_entry_weights: Barycentric weights of the contact point on the entry's triangle,
+        (E, 3) (zero for planes and cylinders): the FEM coupling hands the reaction to nodes.
     """
 
     force: jax.Array
@@ -41,6 +45,8 @@ class ForceResult:
     wall_force: jax.Array
     max_overlap_ratio: jax.Array
     n_contacts: jax.Array
+    wall_entry_force: jax.Array
+    wall_entry_weights: jax.Array
 
 
 def compute_forces(state, params, config, dt) -> ForceResult:
@@ -73,43 +79,57 @@ def compute_forces(state, params, config, dt) -> ForceResult:
     W = sum(state.walls.counts)
     wall_history = state.wall_history
     wall_force = jnp.zeros((W, 3), x.dtype)
+    E = pl.wall_p.shape[0]
+    entry_force = jnp.zeros((E, 3), x.dtype)
+    entry_weights = jnp.zeros((E, 3), x.dtype)
     if W:
         # Only the (particle, wall) entries within reach at the last rebuild are evaluated.
         wvalid = pl.wall_p < N
         pp = jnp.where(wvalid, pl.wall_p, 0)
         c = packed[pp]
         rw = c[:, 9]
-        wg, wok, _ = wall_geometry_entries(c[:, 0:3], c[:, 3:6], c[:, 6:9], rw, state.walls, pl.wall_w)
+        wg, wok, wts = wall_geometry_entries(c[:, 0:3], c[:, 3:6], c[:, 6:9], rw, state.walls, pl.wall_w)
         wvalid = wvalid & wok & state.active[pp]
         P, C, T = state.walls.counts
         if T:
-            wvalid = _one_triangle_contact(wvalid, wg.overlap, pp, pl.wall_w, P + C, N)
+            wvalid = _one_triangle_contact(wvalid, wg.overlap, pp, pl.wall_w, P + C, state.walls.tri_surface)
         wmix = mix_particle_wall(rw, c[:, 10], params)
         wres = evaluate(wg, wmix, state.wall_history, dt, rolling=config.rolling, valid=wvalid)
         acc = acc + jax.ops.segment_sum(jnp.concatenate([wres.force, wres.torque1], 1), pp, N,
                                         indices_are_sorted=True)
         wall_history = wres.history
+        entry_force = jnp.where(wvalid[:, None], wres.force, 0.0)
+        if T:
+            entry_weights = jnp.where((pl.wall_w >= P + C)[:, None], wts, 0.0)
         wall_force = -jax.ops.segment_sum(wres.force, pl.wall_w, W)
         wcontact = wvalid & (wg.overlap > 0)
         ratio = jnp.maximum(ratio, jnp.max(jnp.where(wcontact, wg.overlap / rw, 0.0), initial=0.0))
     return ForceResult(force=acc[:, 0:3], torque=acc[:, 3:6], pair_history=res.history, wall_history=wall_history,
-                       wall_force=wall_force, max_overlap_ratio=ratio, n_contacts=n_contacts)
+                       wall_force=wall_force, max_overlap_ratio=ratio, n_contacts=n_contacts,
+                       wall_entry_force=entry_force, wall_entry_weights=entry_weights)
 
 
-def _one_triangle_contact(valid, overlap, p, w, first_tri, N):
-    """Keep, per particle, only its deepest triangle contact (lowest index on ties).
+def _one_triangle_contact(valid, overlap, p, w, first_tri, tri_surface):
+    """Keep, per particle and triangle surface, only its deepest triangle contact (lowest index on ties).
 
     A grain on the seam of two triangles (or a vertex fan) touches each at the same closest
     point; counting each would multiply the force. One contact per grain per surface is exact
-    for convex surfaces (plates, bar faces); a grain in a concave corner feels only the deeper face.
+    for convex surfaces (plates, bar faces); a grain in a concave corner of one surface feels
+    only the deeper face, so surfaces that meet at an angle (a bar face and a sleeve) are given
+    different surface ids. Entries are sorted by (particle, wall) and each surface is a
+    contiguous block of triangles, so a (particle, surface) group is a run of entries.
     """
+    E = p.shape[0]
     is_tri = valid & (w >= first_tri)
+    surf = jnp.where(w >= first_tri, tri_surface[jnp.clip(w - first_tri, 0, tri_surface.shape[0] - 1)], -1)
+    new_run = jnp.concatenate([jnp.ones((1,), bool), (p[1:] != p[:-1]) | (surf[1:] != surf[:-1])])
+    seg = jnp.cumsum(new_run) - 1
     ov = jnp.where(is_tri, overlap, -jnp.inf)
-    best = jax.ops.segment_max(ov, p, N, indices_are_sorted=True)
-    cand = is_tri & (ov >= best[p])
+    best = jax.ops.segment_max(ov, seg, E, indices_are_sorted=True)
+    cand = is_tri & (ov >= best[seg])
     big = jnp.iinfo(jnp.int32).max
-    first = jax.ops.segment_min(jnp.where(cand, w, big), p, N, indices_are_sorted=True)
-    keep = cand & (w == first[p])
+    first = jax.ops.segment_min(jnp.where(cand, w, big), seg, E, indices_are_sorted=True)
+    keep = cand & (w == first[seg])
     return jnp.where(w >= first_tri, keep, valid)
 
 

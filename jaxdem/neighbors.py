@@ -33,6 +33,8 @@ class NeighborSpec:
       candidate_capacity: Capacity of jax-md's candidate list, or 0 for jax-md's own choice.
       wall_capacity: Capacity of the (particle, wall) candidate list (static).
       cell_extra_capacity: Extra per-cell slots of jax-md's cell list (grown on overflow).
+      tri_cell_size, tri_grid, tri_cell_capacity: Uniform grid of the triangle search (cell
+        width [m], cells per axis, triangles per cell), used above `DENSE_TRIANGLES` triangles.
       range_scales_with_volume: The range is a capillary rupture distance computed for two r_max
         grains; a pair (r_i, r_j) then reaches only range * ((r_i^3 + r_j^3) / (2 r_max^3))^(1/3)
         (d_crit ~ V^(1/3), V ~ r_i^3 + r_j^3, eqs. 13 and Lian et al. 1993), which keeps wet
@@ -49,6 +51,9 @@ class NeighborSpec:
     wall_capacity: int = 0
     cell_extra_capacity: int = 0
     range_scales_with_volume: bool = False
+    tri_cell_size: float = 0.0
+    tri_grid: tuple = ()
+    tri_cell_capacity: int = 0
 
     @property
     def cutoff(self) -> float:
@@ -89,7 +94,7 @@ class PairList:
 def _fns_key(spec: NeighborSpec) -> NeighborSpec:
     # jax-md's functions depend only on the box and cutoffs, not on our capacities.
     return dataclasses.replace(spec, pair_capacity=0, candidate_capacity=0, wall_capacity=0, cell_extra_capacity=0,
-                               range_scales_with_volume=False)
+                               range_scales_with_volume=False, tri_cell_size=0.0, tri_grid=(), tri_cell_capacity=0)
 
 
 @functools.lru_cache(maxsize=32)
@@ -141,32 +146,106 @@ def _compact(candidates, position, radius, active, spec: NeighborSpec, capacity:
     return out_i, out_j, count
 
 
-def _compact_walls(position, radius, active, walls, spec: NeighborSpec, capacity: int):
+#: Above this many triangles the wall search bins them on a grid instead of testing every
+#: (particle, triangle) combination (an FEM sleeve has tens of thousands of faces).
+DENSE_TRIANGLES = 256
+
+
+def _wall_rows(position, radius, active, walls, spec: NeighborSpec):
+    """Per-particle rows of global wall indices within reach (W = none), (N, M), and a grid overflow flag."""
     from .walls import wall_geometry
 
+    N = position.shape[0]
+    P, C, T = walls.counts
+    W = P + C + T
+    reach = spec.interaction_range + spec.skin
+    zeros = jnp.zeros_like(position)
+    rows = []
+    overflow = jnp.asarray(False)
+    dense_T = T if T <= DENSE_TRIANGLES else 0
+    if P + C + dense_T:
+        sub = walls if dense_T == T else dataclasses.replace(walls, tri_vertices=walls.tri_vertices[:0],
+                                                             tri_velocity=walls.tri_velocity[:0],
+                                                             tri_surface=walls.tri_surface[:0])
+        geom, valid, _ = wall_geometry(position, zeros, zeros, radius, sub)
+        near = valid & (geom.overlap > -reach) & active[:, None]
+        rows.append(jnp.where(near, jnp.arange(near.shape[1], dtype=jnp.int32)[None], W))
+    if T > dense_T:
+        tri_rows, overflow = _triangle_rows_grid(position, radius, active, walls, spec)
+        rows.append(jnp.where(tri_rows < T, tri_rows + P + C, W))
+    return jnp.sort(jnp.concatenate(rows, axis=1), axis=1), overflow
+
+
+def triangle_grid(walls, spec: NeighborSpec, margin: float = 1.25):
+    """Host-side grid for the triangle search: (cell size [m], cells per axis, per-cell capacity).
+
+    A cell is at least (particle reach + largest triangle circumradius) wide, so a grain finds
+    every triangle it can touch among the 27 cells around it.
+    """
+    tri = np.asarray(walls.tri_vertices, float)
+    cen = tri.mean(axis=1)
+    rad = np.linalg.norm(tri - cen[:, None], axis=-1).max()
+    h = margin * (spec.r_max + spec.interaction_range + spec.skin + rad)
+    lo, hi = np.asarray(spec.box_lo), np.asarray(spec.box_hi)
+    dims = tuple(int(max(1, np.ceil((b - a) / h))) for a, b in zip(lo, hi))
+    c = np.clip(np.floor((cen - lo) / h).astype(int), 0, np.asarray(dims) - 1)
+    flat = (c[:, 0] * dims[1] + c[:, 1]) * dims[2] + c[:, 2]
+    per_cell = int(np.bincount(flat).max()) if len(flat) else 1
+    return float(h), dims, int(np.ceil(per_cell * 1.5)) + 4
+
+
+def _triangle_rows_grid(position, radius, active, walls, spec: NeighborSpec):
+    """(N, 27 K) triangle candidates of each grain from a uniform grid of triangle centroids."""
+    tri = walls.tri_vertices
+    T = tri.shape[0]
+    h, dims, K = spec.tri_cell_size, spec.tri_grid, spec.tri_cell_capacity
+    dims_a = jnp.asarray(dims, jnp.int32)
+    lo = jnp.asarray(spec.box_lo, position.dtype)
+    cen = jnp.mean(tri, axis=1)
+    rad = jnp.max(jnp.linalg.norm(tri - cen[:, None], axis=-1), axis=-1)
+    cell = lambda x: jnp.floor((x - lo) / h).astype(jnp.int32)
+    ct = jnp.clip(cell(cen), 0, dims_a - 1)
+    flat = (ct[:, 0] * dims[1] + ct[:, 1]) * dims[2] + ct[:, 2]
+    order = jnp.argsort(flat)
+    sflat = flat[order]
+    n_cells = dims[0] * dims[1] * dims[2]
+    first = jnp.searchsorted(sflat, jnp.arange(n_cells, dtype=flat.dtype), side="left")
+    last = jnp.searchsorted(sflat, jnp.arange(n_cells, dtype=flat.dtype), side="right")
+    count = last - first
+    overflow = jnp.max(count) > K
+    slot = first[:, None] + jnp.arange(K)[None]
+    table = jnp.where(jnp.arange(K)[None] < count[:, None], order[jnp.clip(slot, 0, T - 1)], T)
+    off = jnp.asarray([(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)], jnp.int32)
+    pc = cell(position)[:, None, :] + off[None]
+    inside = jnp.all((pc >= 0) & (pc < dims_a), axis=-1)
+    pflat = (pc[..., 0] * dims[1] + pc[..., 1]) * dims[2] + pc[..., 2]
+    cand = jnp.where(inside[..., None], table[jnp.clip(pflat, 0, n_cells - 1)], T).reshape(position.shape[0], -1)
+    ok = cand < T
+    k = jnp.where(ok, cand, 0)
+    from .walls import triangle_closest
+
+    # Exact distance, as the dense search uses: a bounding-sphere test alone keeps ~10x more entries.
+    _, _, dist, _ = triangle_closest(position[:, None, :], tri[k])
+    ok = ok & (dist - radius[:, None] < spec.interaction_range + spec.skin) & active[:, None]
+    return jnp.where(ok, cand, T), overflow
+
+
+def _compact_walls(position, radius, active, walls, spec: NeighborSpec, capacity: int):
+    """Sorted (particle, wall) candidates within reach, padded with (N, 0); also the count and a grid overflow."""
     N = position.shape[0]
     W = sum(walls.counts)
     if W == 0:
         z = jnp.zeros((capacity,), jnp.int32)
-        return z + N, z, jnp.zeros((), jnp.int32)
-    zeros = jnp.zeros_like(position)
-    geom, valid, _ = wall_geometry(position, zeros, zeros, radius, walls)
-    near = valid & (geom.overlap > -(spec.interaction_range + spec.skin)) & active[:, None]
-    near = near.reshape(-1)
-    p = jnp.repeat(jnp.arange(N, dtype=jnp.int32), W)
-    w = jnp.tile(jnp.arange(W, dtype=jnp.int32), N)
-    key = jnp.where(near, _wall_key(p, w, W), jnp.iinfo(jnp.int32).max if not jax.config.jax_enable_x64 else jnp.iinfo(jnp.int64).max)
-    count = jnp.sum(near)
-    order = jnp.argsort(key)
-    order = order[:capacity] if order.shape[0] >= capacity else order
-    sel = near[order]
-    out_p = jnp.where(sel, p[order], N).astype(jnp.int32)
-    out_w = jnp.where(sel, w[order], 0).astype(jnp.int32)
-    pad = capacity - out_p.shape[0]
-    if pad > 0:
-        out_p = jnp.concatenate([out_p, jnp.full((pad,), N, jnp.int32)])
-        out_w = jnp.concatenate([out_w, jnp.zeros((pad,), jnp.int32)])
-    return out_p, out_w, count.astype(jnp.int32)
+        return z + N, z, jnp.zeros((), jnp.int32), jnp.asarray(False)
+    rows, grid_overflow = _wall_rows(position, radius, active, walls, spec)
+    mask = (rows < W).reshape(-1)
+    p = jnp.broadcast_to(jnp.arange(N, dtype=jnp.int32)[:, None], rows.shape).reshape(-1)
+    w = rows.reshape(-1)
+    # Rows are sorted and particles in order, so the cumulative count keeps (particle, wall) order.
+    pos = jnp.where(mask, jnp.cumsum(mask) - 1, capacity)
+    out_p = jnp.full((capacity,), N, jnp.int32).at[pos].set(p, mode="drop")
+    out_w = jnp.zeros((capacity,), jnp.int32).at[pos].set(w, mode="drop")
+    return out_p, out_w, jnp.sum(mask).astype(jnp.int32), grid_overflow
 
 
 def _wall_key(p, w, W):
@@ -218,16 +297,21 @@ def allocate(position, radius, active, spec: NeighborSpec, walls=None, capacity_
               min(int(min_pairs_per_particle * n), n * (n - 1) // 2 + 1))
     if walls is None:
         from .walls import make_walls
-        walls = jax.tree_util.tree_map(lambda a: jnp.asarray(a, position.dtype), make_walls())
+        from .walls import cast_walls
+        walls = cast_walls(make_walls(), position.dtype)
     W = sum(walls.counts)
-    wcount = int(_compact_walls(position, radius, active, walls, spec, max(1, n * W))[2]) if W else 0
+    if walls.counts[2] > DENSE_TRIANGLES:
+        h, dims, K = triangle_grid(walls, spec)
+        spec = dataclasses.replace(spec, tri_cell_size=h, tri_grid=dims, tri_cell_capacity=max(K, spec.tri_cell_capacity))
+    wcount = int(_wall_rows(position, radius, active, walls, spec)[0].__lt__(W).sum()) if W else 0
     # Grains arriving at a wall (a settling column) fill it; leave room for a full layer.
-    wcap = max(int(spec.wall_capacity), int(wcount * capacity_factor) + 64, min(n * W, int(0.25 * n * W) + 64)) if W else 1
+    wcap = max(int(spec.wall_capacity), int(wcount * capacity_factor) + 64,
+               min(n * (W - walls.counts[2]) + 4 * n, int(0.25 * n * W) + 64)) if W else 1
     spec = dataclasses.replace(spec, pair_capacity=cap, candidate_capacity=int(cand.idx.shape[1]), wall_capacity=wcap,
                                cell_extra_capacity=extra)
     i, j, count = _compact(cand, position, radius, active, spec, cap)
-    wp, ww, wc = _compact_walls(position, radius, active, walls, spec, wcap)
-    overflow = jnp.asarray(bool(cand.did_buffer_overflow) or int(count) > cap or int(wc) > wcap)
+    wp, ww, wc, gover = _compact_walls(position, radius, active, walls, spec, wcap)
+    overflow = jnp.asarray(bool(cand.did_buffer_overflow) or int(count) > cap or int(wc) > wcap or bool(gover))
     pl = PairList(i=i, j=j, count=count.astype(jnp.int32), reference_position=position, overflow=overflow,
                   rebuilds=jnp.zeros((), jnp.int32), candidates=cand, wall_p=wp, wall_w=ww, wall_count=wc,
                   wall_reference=walls)
@@ -240,9 +324,9 @@ def rebuild(pairs: PairList, position, radius, active, walls, spec: NeighborSpec
     forced = pairs.candidates.set(reference_position=jnp.full_like(shifted, jnp.inf))
     cand = forced.update(shifted)
     i, j, count = _compact(cand, position, radius, active, spec, spec.pair_capacity)
-    wp, ww, wc = _compact_walls(position, radius, active, walls, spec, spec.wall_capacity)
+    wp, ww, wc, gover = _compact_walls(position, radius, active, walls, spec, spec.wall_capacity)
     overflow = (pairs.overflow | jnp.asarray(cand.did_buffer_overflow, bool) | (count > spec.pair_capacity)
-                | (wc > spec.wall_capacity))
+                | (wc > spec.wall_capacity) | gover)
     return PairList(i=i, j=j, count=count.astype(jnp.int32), reference_position=position, overflow=overflow,
                     rebuilds=pairs.rebuilds + 1, candidates=cand, wall_p=wp, wall_w=ww, wall_count=wc,
                     wall_reference=walls)
@@ -288,7 +372,8 @@ def grown(spec: NeighborSpec, factor: float = 1.6) -> NeighborSpec:
     return dataclasses.replace(spec, pair_capacity=int(spec.pair_capacity * factor) + 64,
                                candidate_capacity=int(spec.candidate_capacity * factor) + 64,
                                wall_capacity=int(spec.wall_capacity * factor) + 64,
-                               cell_extra_capacity=max(2, 2 * spec.cell_extra_capacity))
+                               cell_extra_capacity=max(2, 2 * spec.cell_extra_capacity),
+                               tri_cell_capacity=int(spec.tri_cell_capacity * factor) + 4 if spec.tri_grid else 0)
 
 
 def maybe_rebuild(pairs: PairList, history: dict, wall_history: dict, position, radius, active, walls,

@@ -28,7 +28,7 @@ from .walls import advance_walls
 
 __all__ = ["SimulationError", "default_time_step", "critical_time_step", "resolve_params", "step", "rollout",
            "advance", "run", "kinetic_energy", "grow_capacity",
-           "batched_step", "advance_batched", "dynamics_step", "rebuild_state", "host_loop"]
+           "batched_step", "advance_batched", "dynamics_step", "integrate_particles", "rebuild_state", "host_loop"]
 
 
 class SimulationError(RuntimeError):
@@ -156,10 +156,19 @@ def advance_batched(states: State, params: Params, config: Config, n_steps) -> S
 
 def dynamics_step(state: State, params: Params, config: Config) -> State:
     """Forces, integration, lost-grain and status bookkeeping of one step (no neighbour update)."""
+    fr = compute_forces(state, params, config, params.dt)
+    return integrate_particles(state, fr, params, config)
+
+
+def integrate_particles(state: State, fr, params: Params, config: Config) -> State:
+    """Leapfrog update of the grains from the forces `fr` of this step, walls moved, status bits set.
+
+    Shared by `dynamics_step` and the DEM-FEM coupled step (which then places the FEM
+    triangles itself).
+    """
     spec = config.neighbors
     dt = params.dt
     pairs = state.pairs
-    fr = compute_forces(state, params, config, dt)
     m, inertia = particle_mass_inertia(state.radius, params)
     x, v, w = leapfrog(state.position, state.velocity, state.angular_velocity, fr.force + state.external_force,
                        fr.torque, m, inertia,

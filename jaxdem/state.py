@@ -15,7 +15,7 @@ import numpy as np
 
 from . import neighbors as _nb
 from .contact.model import zero_history
-from .walls import Walls, make_walls
+from .walls import Walls, cast_walls, make_walls
 
 __all__ = ["State", "Config", "Status", "make_state"]
 
@@ -160,7 +160,7 @@ def make_state(position, radius, *, velocity=None, angular_velocity=None, walls:
             raise ValueError(f"Field '{name}' [{unit}] has non-finite values")
     if walls is None:
         walls = make_walls(dtype=dt)
-    walls = jax.tree_util.tree_map(lambda a: jnp.asarray(a, dt), walls)
+    walls = cast_walls(walls, dt)
     rmax = float(r.max())
     if box_lo is None:
         box_lo = tuple((x.min(0) - 4 * rmax).tolist())
@@ -193,18 +193,23 @@ def make_state(position, radius, *, velocity=None, angular_velocity=None, walls:
     wj = jnp.asarray(w, dt)
     active = jnp.ones((N,), bool)
     W = sum(walls.counts)
-    if W:
-        from .walls import wall_geometry
-        geom, valid, _ = wall_geometry(xj, vj, wj, rj, walls)
-        ov = np.where(np.asarray(valid), np.asarray(geom.overlap), -np.inf) / r[:, None]
-        if np.nanmax(ov) > wall_overlap_tolerance:
-            p, wi = np.unravel_index(int(np.nanargmax(ov)), ov.shape)
-            raise ValueError(
-                f"Field 'position' [m]: particle {p} overlaps wall {wi} by {ov[p, wi]:.3g} of its radius "
-                f"(tolerance {wall_overlap_tolerance}); move it out of the wall before starting")
     spec = _nb.NeighborSpec(box_lo=box_lo, box_hi=box_hi, r_max=rmax, interaction_range=float(interaction_range),
                             skin=float(skin), pair_capacity=0, range_scales_with_volume=volume_scaled)
     pairs, spec = _nb.allocate(xj, rj, active, spec, walls=walls)
+    if W:
+        # Checked on the candidate entries: a dense (particle, wall) table would not fit for FEM surfaces.
+        from .walls import wall_geometry_entries
+        wp = np.asarray(pairs.wall_p)
+        ok = wp < N
+        if ok.any():
+            pe, we = jnp.asarray(wp[ok]), pairs.wall_w[jnp.asarray(ok)]
+            geom, valid, _ = wall_geometry_entries(xj[pe], vj[pe], wj[pe], rj[pe], walls, we)
+            ov = np.where(np.asarray(valid), np.asarray(geom.overlap), -np.inf) / r[np.asarray(pe)]
+            if np.max(ov) > wall_overlap_tolerance:
+                k = int(np.argmax(ov))
+                raise ValueError(
+                    f"Field 'position' [m]: particle {int(pe[k])} overlaps wall {int(we[k])} by {ov[k]:.3g} of its "
+                    f"radius (tolerance {wall_overlap_tolerance}); move it out of the wall before starting")
     config = Config(neighbors=spec, rolling=rolling, rotation=rotation, capillary=capillary, dtype=dtype)
     state = State(
         position=xj, velocity=vj, angular_velocity=wj, radius=rj, active=active, walls=walls,

@@ -16,7 +16,7 @@ import numpy as np
 
 from .contact import geometry as _geometry
 
-__all__ = ["Walls", "make_walls", "plane_closest", "cylinder_closest", "triangle_closest", "advance_walls"]
+__all__ = ["Walls", "make_walls", "cast_walls", "plane_closest", "cylinder_closest", "triangle_closest", "advance_walls"]
 
 
 @jax.tree_util.register_dataclass
@@ -36,6 +36,8 @@ class Walls:
       cyl_velocity: Translation velocity [m/s], (C, 3).
       tri_vertices: Triangle corners [m], (T, 3, 3); particles contact either face.
       tri_velocity: Corner velocities [m/s], (T, 3, 3).
+      tri_surface: Surface id of each triangle, (T,) int32. A grain keeps one contact per
+        surface (its deepest triangle); the triangles of one surface are contiguous.
     """
 
     plane_point: jax.Array
@@ -49,6 +51,7 @@ class Walls:
     cyl_velocity: jax.Array
     tri_vertices: jax.Array
     tri_velocity: jax.Array
+    tri_surface: jax.Array
 
     @property
     def counts(self) -> tuple[int, int, int]:
@@ -65,7 +68,8 @@ def _arr(x, shape, dtype, name):
     return a if dtype is None else jnp.asarray(a, dtype)
 
 
-def make_walls(planes=(), cylinders=(), triangles=None, triangle_velocity=None, dtype=None) -> Walls:
+def make_walls(planes=(), cylinders=(), triangles=None, triangle_velocity=None, triangle_surface=None,
+               dtype=None) -> Walls:
     """Build `Walls` from plain descriptions (validated eagerly).
 
     Args:
@@ -74,6 +78,8 @@ def make_walls(planes=(), cylinders=(), triangles=None, triangle_velocity=None, 
         inside (bool, default True), velocity [m/s] (3,) optional}.
       triangles: Optional array of triangle corners [m], (T, 3, 3).
       triangle_velocity: Optional corner velocities [m/s], (T, 3, 3).
+      triangle_surface: Optional surface id of each triangle (T,) int (default: all one surface);
+        ids must be non-decreasing (each surface a contiguous block).
       dtype: Floating dtype, or None (default) to keep float64 numpy arrays until `make_state`.
     """
     pp, pn, pv = [], [], []
@@ -98,6 +104,9 @@ def make_walls(planes=(), cylinders=(), triangles=None, triangle_velocity=None, 
     if tv.ndim != 3 or tv.shape[1:] != (3, 3):
         raise ValueError(f"triangles must have shape (T, 3, 3) [m], got {tv.shape}")
     T = tv.shape[0]
+    ts = np.zeros(T, np.int32) if triangle_surface is None else np.asarray(triangle_surface).astype(np.int32)
+    if ts.shape != (T,) or (T > 1 and np.any(np.diff(ts) < 0)):
+        raise ValueError(f"triangle_surface must be a non-decreasing (T,) = ({T},) integer array, got shape {ts.shape}")
     return Walls(
         plane_point=_arr(pp, (P, 3), dtype, "plane point"),
         plane_normal=_arr(pn, (P, 3), dtype, "plane normal"),
@@ -110,7 +119,16 @@ def make_walls(planes=(), cylinders=(), triangles=None, triangle_velocity=None, 
         cyl_velocity=_arr(cv, (C, 3), dtype, "cylinder velocity"),
         tri_vertices=_arr(tv, (T, 3, 3), dtype, "triangles"),
         tri_velocity=_arr(triangle_velocity, (T, 3, 3), dtype, "triangle velocity"),
+        tri_surface=ts if dtype is None else jnp.asarray(ts),
     )
+
+
+def cast_walls(walls: Walls, dtype) -> Walls:
+    """`walls` as jax arrays, floating fields in `dtype` (surface ids stay int32)."""
+    def cast(a):
+        a = np.asarray(a) if not isinstance(a, jax.Array) else a
+        return jnp.asarray(a, dtype) if jnp.issubdtype(a.dtype, jnp.floating) else jnp.asarray(a, jnp.int32)
+    return jax.tree_util.tree_map(cast, walls)
 
 
 def advance_walls(walls: Walls, dt) -> Walls:
