@@ -64,12 +64,19 @@ def compute_forces(state, params, config, dt) -> ForceResult:
     r1, r2 = a[:, 9], b[:, 9]
     geom = sphere_sphere(a[:, 0:3], a[:, 3:6], a[:, 6:9], r1, b[:, 0:3], b[:, 3:6], b[:, 6:9], r2)
     mix = mix_particle_particle(r1, a[:, 10], r2, b[:, 10], params)
+    law = getattr(config, "capillary_law", "lsdyna")
+    on_contact = config.capillary and getattr(config, "capillary_on_contact", False)
+
     def capillary(g):
-        return _cap.capillary_force(-g.overlap, r1, r2, surface_tension=params.surface_tension,
-                                    contact_angle=params.contact_angle, vol=params.VOL)
+        return _cap.pair_force_fn(law)(-g.overlap, r1, r2, surface_tension=params.surface_tension,
+                                       contact_angle=params.contact_angle, vol=params.VOL)
+
+    def intact(g):
+        return -g.overlap <= _cap.rupture_distance(_cap.bridge_volume(r1, r2, params.VOL), params.contact_angle)
 
     cap_fn = capillary if config.capillary else None
-    res = evaluate(geom, mix, state.pair_history, dt, rolling=config.rolling, capillary_fn=cap_fn, valid=valid)
+    res = evaluate(geom, mix, state.pair_history, dt, rolling=config.rolling, capillary_fn=cap_fn, valid=valid,
+                   capillary_intact_fn=intact if on_contact else None)
     ft = jnp.concatenate([jnp.concatenate([res.force, res.torque1], 1), jnp.concatenate([-res.force, res.torque2], 1)])
     acc = jax.ops.segment_sum(ft, jnp.concatenate([ii, jj]), N)
     contact = valid & (geom.overlap > 0)
@@ -94,7 +101,18 @@ def compute_forces(state, params, config, dt) -> ForceResult:
         if T:
             wvalid = _one_triangle_contact(wvalid, wg.overlap, pp, pl.wall_w, P + C, state.walls.tri_surface)
         wmix = mix_particle_wall(rw, c[:, 10], params)
-        wres = evaluate(wg, wmix, state.wall_history, dt, rolling=config.rolling, valid=wvalid)
+        wcap = wintact = None
+        if config.capillary and getattr(config, "capillary_walls", False):
+            # Sphere-plane bridges (R = 2 r, the grain's share of eq. 13): spec PHYSICS 3 option.
+            def wcap(g):
+                return _cap.capillary_force_wall(-g.overlap, rw, surface_tension=params.surface_tension,
+                                                 contact_angle=params.contact_angle, vol=params.VOL, law=law)
+
+            if on_contact:
+                def wintact(g):
+                    return -g.overlap <= _cap.wall_rupture_distance(rw, params.VOL, params.contact_angle)
+        wres = evaluate(wg, wmix, state.wall_history, dt, rolling=config.rolling, valid=wvalid,
+                        capillary_fn=wcap, capillary_intact_fn=wintact)
         acc = acc + jax.ops.segment_sum(jnp.concatenate([wres.force, wres.torque1], 1), pp, N,
                                         indices_are_sorted=True)
         wall_history = wres.history

@@ -49,6 +49,13 @@ class Config:
       rotation: Integrate rotations (False locks them: clean sliding tests).
       capillary: Enable the capillary-bridge slot (Flores-Johnson et al. 2016, eqs. 11-13).
       dtype: 'float32' or 'float64'.
+      capillary_law: "lsdyna" (eq. 11, default) or "rabinovich" (eq. 11 plus the contact-line
+        term of Rabinovich et al. 2005; `contact.capillary.capillary_force_rabinovich`).
+      capillary_on_contact: Bridges form only when two bodies touch and persist until the gap
+        exceeds d_crit (Willett et al. 2000; MercuryDPM), tracked by the per-contact history
+        "bridge" (kept across neighbour rebuilds). Default False: distance-only, as LS-DYNA.
+      capillary_walls: Sphere-plane bridges between grains and walls (R = 2 r, V from the grain
+        alone; `contact.capillary.capillary_force_wall`). Default False, as LS-DYNA.
     """
 
     neighbors: _nb.NeighborSpec
@@ -56,6 +63,9 @@ class Config:
     rotation: bool = True
     capillary: bool = False
     dtype: str = "float32"
+    capillary_law: str = "lsdyna"
+    capillary_on_contact: bool = False
+    capillary_walls: bool = False
 
 
 @jax.tree_util.register_dataclass
@@ -113,7 +123,9 @@ def _dtype(name: str):
 def make_state(position, radius, *, velocity=None, angular_velocity=None, walls: Walls | None = None,
                box_lo=None, box_hi=None, skin: float | None = None, interaction_range: float = 0.0,
                rolling: bool = True, rotation: bool = True, capillary: bool = False,
-               dtype: str = "float32", wall_overlap_tolerance: float = 0.05, params=None) -> tuple[State, Config]:
+               dtype: str = "float32", wall_overlap_tolerance: float = 0.05, params=None,
+               capillary_law: str = "lsdyna", capillary_on_contact: bool = False,
+               capillary_walls: bool = False) -> tuple[State, Config]:
     """Validate inputs eagerly and build the initial `State` and its `Config`.
 
     Args:
@@ -129,6 +141,9 @@ def make_state(position, radius, *, velocity=None, angular_velocity=None, walls:
         particle radius [-].
       params: Optional `Params`; with `capillary=True` the interaction range is raised to the
         largest rupture distance d_crit they give (the capillary law declares its range).
+      capillary_law, capillary_on_contact, capillary_walls: capillary options (see `Config`);
+        they need `capillary=True`. The pair range also covers the sphere-plane bridges (whose
+        volume, of the grain alone, is smaller), and the wall candidates reach that range.
 
     Raises:
       ValueError naming the field, for negative radius, non-finite values, wrong shapes,
@@ -178,6 +193,14 @@ def make_state(position, radius, *, velocity=None, angular_velocity=None, walls:
         skin = 0.25 * rmax
     if not skin > 0:
         raise ValueError(f"Field 'skin' = {skin} [m] must be > 0")
+    from .contact.capillary import check_capillary_law
+    check_capillary_law(capillary_law)
+    if not capillary:
+        for name, val, default in (("capillary_law", capillary_law, "lsdyna"),
+                                   ("capillary_on_contact", capillary_on_contact, False),
+                                   ("capillary_walls", capillary_walls, False)):
+            if val != default:
+                raise ValueError(f"Field '{name}' = {val!r} needs capillary=True (the capillary slot is off)")
     volume_scaled = False
     if capillary and params is not None:
         from .contact.capillary import capillary_range
@@ -210,7 +233,9 @@ def make_state(position, radius, *, velocity=None, angular_velocity=None, walls:
                 raise ValueError(
                     f"Field 'position' [m]: particle {int(pe[k])} overlaps wall {int(we[k])} by {ov[k]:.3g} of its "
                     f"radius (tolerance {wall_overlap_tolerance}); move it out of the wall before starting")
-    config = Config(neighbors=spec, rolling=rolling, rotation=rotation, capillary=capillary, dtype=dtype)
+    config = Config(neighbors=spec, rolling=rolling, rotation=rotation, capillary=capillary, dtype=dtype,
+                    capillary_law=capillary_law, capillary_on_contact=bool(capillary_on_contact),
+                    capillary_walls=bool(capillary_walls))
     state = State(
         position=xj, velocity=vj, angular_velocity=wj, radius=rj, active=active, walls=walls,
         pairs=pairs, pair_history=zero_history((spec.pair_capacity,), dt),

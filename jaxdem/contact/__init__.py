@@ -3,8 +3,9 @@
 normal -> tangential -> rolling -> capillary; `geometry` and `mixing` feed them; `model` chains them.
 """
 
-from .capillary import (bridge_volume, capillary_force, capillary_radius, capillary_range, immersion_distance,
-                        rupture_distance, vol_from_saturation, vol_from_void_ratio)
+from .capillary import (bridge_volume, capillary_force, capillary_force_rabinovich, capillary_force_wall,
+                        capillary_radius, capillary_range, immersion_distance, rupture_distance, vol_from_saturation,
+                        vol_from_void_ratio, wall_bridge_volume, wall_capillary_radius, wall_rupture_distance)
 from .geometry import ContactGeometry, sphere_point, sphere_sphere
 from .mixing import ContactMix, mix_particle_particle, mix_particle_wall, sphere_inertia, sphere_mass
 from .model import ContactResult, evaluate, history_spec, zero_history
@@ -14,7 +15,8 @@ from .tangential import rotate_to_tangent_plane, tangential_force
 
 __all__ = [
     "bridge_volume", "capillary_force", "capillary_radius", "capillary_range", "immersion_distance", "rupture_distance",
-    "vol_from_saturation", "vol_from_void_ratio",
+    "vol_from_saturation", "vol_from_void_ratio", "capillary_force_rabinovich", "capillary_force_wall",
+    "wall_bridge_volume", "wall_capillary_radius", "wall_rupture_distance",
     "ContactGeometry", "sphere_point", "sphere_sphere",
     "ContactMix", "mix_particle_particle", "mix_particle_wall", "sphere_inertia", "sphere_mass",
     "ContactResult", "evaluate", "history_spec", "zero_history",

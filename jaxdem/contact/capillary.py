@@ -2,6 +2,11 @@
 
 Flores-Johnson et al. 2016, eqs. (11)-(13); rupture distance of Lian et al. 1993; spec PHYSICS 4.
 All functions take arrays and broadcast; angles in radians.
+
+Options (static `Config` switches, spec PHYSICS 3-4): the law `"lsdyna"` (eq. 11, default) or
+`"rabinovich"` (eq. 11 plus the contact-line term of Rabinovich et al. 2005, Langmuir 21:5451);
+bridges formed only on contact and kept until rupture (Willett et al. 2000, Langmuir 16:9396;
+MercuryDPM), see `bridge_flag`; sphere-plane bridges to walls, see `capillary_force_wall`.
 """
 
 from __future__ import annotations
@@ -11,7 +16,19 @@ import math
 import jax.numpy as jnp
 
 __all__ = ["bridge_volume", "rupture_distance", "immersion_distance", "capillary_force", "capillary_radius",
-           "vol_from_saturation", "vol_from_void_ratio", "capillary_range"]
+           "vol_from_saturation", "vol_from_void_ratio", "capillary_range", "capillary_force_rabinovich",
+           "capillary_force_wall", "wall_bridge_volume", "wall_capillary_radius", "wall_rupture_distance",
+           "bridge_flag", "pair_force_fn", "CAPILLARY_LAWS", "check_capillary_law"]
+
+#: Names of the capillary force laws (`Config.capillary_law`).
+CAPILLARY_LAWS = ("lsdyna", "rabinovich")
+
+
+def check_capillary_law(law: str) -> str:
+    """Return `law` if it names a capillary law, else raise ValueError naming the field."""
+    if law not in CAPILLARY_LAWS:
+        raise ValueError(f"Config field 'capillary_law' = {law!r} must be one of {list(CAPILLARY_LAWS)}")
+    return law
 
 
 def capillary_radius(r1, r2):
@@ -32,11 +49,12 @@ def rupture_distance(volume, contact_angle):
 def immersion_distance(gap, R, volume):
     """Immersion distance d_sp [m], eq. (12): (ds/2)(-1 + sqrt(1 + 2V/(pi R ds^2))).
 
-    Written as V / (pi R) / (ds/2 + sqrt(ds^2/4 + V/(2 pi R))): the same value, finite at ds = 0.
+    Written as a / (ds + sqrt(ds^2 + 2a)), a = V / (pi R): the same value, finite at ds = 0
+    (where it is sqrt(V / (2 pi R))); ds < 0 (overlap) is clipped to 0.
     """
     a = volume / (jnp.pi * R)
     ds = jnp.maximum(gap, 0.0)
-    return a / (0.5 * ds + jnp.sqrt(0.25 * ds * ds + 0.5 * a))
+    return a / (ds + jnp.sqrt(ds * ds + 2.0 * a))
 
 
 def capillary_force(gap, r1, r2, *, surface_tension, contact_angle, vol):
@@ -50,12 +68,107 @@ def capillary_force(gap, r1, r2, *, surface_tension, contact_angle, vol):
       r1, r2: Radii [m]. surface_tension: gamma [N/m]. contact_angle: theta [rad].
       vol: Volume fraction VOL [-] of eq. (13).
     """
-    R = capillary_radius(r1, r2)
-    V = bridge_volume(r1, r2, vol)
+    return _lsdyna(gap, capillary_radius(r1, r2), bridge_volume(r1, r2, vol), surface_tension, contact_angle)
+
+
+def _lsdyna(gap, R, V, surface_tension, contact_angle):
+    """Eq. (11) [N] for an effective radius R [m] and a bridge volume V [m^3] (see `capillary_force`)."""
     f0 = 2.0 * jnp.pi * R * surface_tension * jnp.cos(contact_angle)
     ds = jnp.maximum(gap, 0.0)
     f = f0 * (1.0 - ds / jnp.sqrt(ds * ds + 2.0 * V / (jnp.pi * R)))
     return jnp.where(gap <= rupture_distance(V, contact_angle), f, 0.0)
+
+
+def _rabinovich(gap, R, V, surface_tension, contact_angle):
+    """Full Rabinovich force [N] for R [m] and V [m^3] (see `capillary_force_rabinovich`)."""
+    a = V / (jnp.pi * R)
+    ds = jnp.maximum(gap, 0.0)
+    s = jnp.sqrt(ds * ds + 2.0 * a)
+    dsp = a / (ds + s)  # eq. (12) in its form finite at ds = 0
+    alpha = jnp.sqrt(2.0 * dsp / R)  # half-filling angle [rad], dsp > 0 whenever V > 0
+    meniscus = jnp.cos(contact_angle) * (1.0 - ds / s)  # = cos(theta) / (1 + ds / (2 dsp))
+    line = jnp.sin(alpha) * jnp.sin(contact_angle + alpha)
+    f = 2.0 * jnp.pi * R * surface_tension * (meniscus + line)
+    return jnp.where(gap <= rupture_distance(V, contact_angle), f, 0.0)
+
+
+_LAWS = {"lsdyna": _lsdyna, "rabinovich": _rabinovich}
+
+
+def capillary_force_rabinovich(gap, r1, r2, *, surface_tension, contact_angle, vol):
+    """Attractive capillary force [N] of Rabinovich et al. 2005 with the contact-line term.
+
+    F = 2 pi R gamma [cos(theta) / (1 + ds / (2 d_sp)) + sin(alpha) sin(theta + alpha)] for
+    0 <= ds <= d_crit, zero beyond; R, V, d_sp and d_crit as in eqs. (11)-(13) (R = 2 r1 r2 /
+    (r1 + r2), Derjaguin). The first term is eq. (11) (the meniscus pressure and axial tension
+    at the neck, what LS-DYNA keeps); the second is the vertical surface-tension pull along the
+    three-phase contact line (Rabinovich et al. 2005, Langmuir 21:5451), of filling angle alpha
+    given by the small-angle sphere geometry d_sp = R (1 - cos alpha) ~ R alpha^2 / 2, i.e.
+    alpha^2 = 2 d_sp / R (spec PHYSICS 4). While overlapping (ds < 0) the ds = 0 value is used.
+    The first term is evaluated as cos(theta) (1 - ds / sqrt(ds^2 + 2V/(pi R))) and d_sp as
+    a / (ds + sqrt(ds^2 + 2a)), a = V/(pi R), so value and gradient are finite at ds = 0.
+    At ds = 0 the force exceeds F0 = 2 pi R gamma cos(theta) by 2 pi R gamma sin(alpha0)
+    sin(theta + alpha0), alpha0^2 = 2 sqrt(V / (2 pi R)) / R; at d_crit it drops to zero.
+
+    Args:
+      gap: Surface separation ds = |x1 - x2| - r1 - r2 [m] (negative: overlap).
+      r1, r2: Radii [m]. surface_tension: gamma [N/m]. contact_angle: theta [rad].
+      vol: Volume fraction VOL [-] of eq. (13), 0 < VOL <= 1.
+    """
+    return _rabinovich(gap, capillary_radius(r1, r2), bridge_volume(r1, r2, vol), surface_tension, contact_angle)
+
+
+def wall_capillary_radius(r):
+    """Effective radius of a sphere-plane bridge, R = 2 r [m]: the r2 -> infinity limit of
+    2 r1 r2 / (r1 + r2) (Derjaguin convention: F0 = 4 pi r gamma cos(theta))."""
+    return 2.0 * r
+
+
+def wall_bridge_volume(r, vol):
+    """Sphere-plane bridge volume V = (4/3) pi r^3 VOL / 10 [m^3]: eq. (13) with the grain's share
+    only (a wall carries no water film; the particle brings the liquid it would give a pair)."""
+    return (4.0 / 3.0) * jnp.pi * r**3 * vol / 10.0
+
+
+def wall_rupture_distance(r, vol, contact_angle):
+    """Sphere-plane rupture separation (1 + theta/2) V^(1/3) [m] (Lian et al. 1993) with
+    `wall_bridge_volume`; never above the pair range `capillary_range(r_max, ...)`, so the wall
+    candidate list (reach interaction_range + skin) covers every wall bridge."""
+    return rupture_distance(wall_bridge_volume(r, vol), contact_angle)
+
+
+def capillary_force_wall(gap, r, *, surface_tension, contact_angle, vol, law: str = "lsdyna"):
+    """Attractive sphere-plane (particle-wall) capillary force magnitude [N], zero beyond rupture.
+
+    The pair law `law` ("lsdyna": eq. 11, "rabinovich": with the contact-line term) with the
+    wall limit R = `wall_capillary_radius` = 2 r and V = `wall_bridge_volume`; cylinders and
+    triangles are treated as their local tangent plane (wall curvature neglected, as in the
+    contact). The contact-line filling angle keeps the Derjaguin form alpha^2 = 2 d_sp / R, which
+    matches the sphere-plate geometry to leading order in alpha.
+
+    Args:
+      gap: Surface separation ds = (distance of the centre to the wall) - r [m].
+      r: Particle radius [m]. surface_tension: gamma [N/m]. contact_angle: theta [rad].
+      vol: VOL [-] of eq. (13). law: "lsdyna" or "rabinovich" (static).
+    """
+    fn = _LAWS[check_capillary_law(law)]
+    return fn(gap, wall_capillary_radius(r), wall_bridge_volume(r, vol), surface_tension, contact_angle)
+
+
+def pair_force_fn(law: str):
+    """The pair force function (gap, r1, r2, *, surface_tension, contact_angle, vol) of `law`."""
+    return {"lsdyna": capillary_force, "rabinovich": capillary_force_rabinovich}[check_capillary_law(law)]
+
+
+def bridge_flag(previous, overlap, intact):
+    """Bridge state with formation only on contact (Willett et al. 2000; MercuryDPM).
+
+    A bridge forms when the bodies touch (overlap > 0) and persists, once formed, while the gap
+    stays within the rupture distance (`intact`); it breaks beyond d_crit and does not re-form
+    until the next contact. Args: previous flag (> 0: bridge), overlap [m], intact (bool).
+    Returns the new flag (bool).
+    """
+    return (overlap > 0.0) | ((previous > 0.0) & intact)
 
 
 def vol_from_saturation(saturation, porosity, coordination, mean_radius, specimen_volume, n_particles):

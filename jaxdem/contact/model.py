@@ -12,6 +12,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
+from .capillary import bridge_flag
 from .geometry import ContactGeometry
 from .mixing import ContactMix
 from .normal import normal_force
@@ -22,8 +23,12 @@ __all__ = ["ContactResult", "history_spec", "zero_history", "evaluate"]
 
 
 def history_spec() -> dict[str, tuple[int, ...]]:
-    """Per-contact history fields and their trailing shapes."""
-    return {"tangential": (3,), "rolling": (3,), "sliding": ()}
+    """Per-contact history fields and their trailing shapes.
+
+    "bridge" is the capillary bridge flag (1: a bridge formed on contact and not yet ruptured),
+    used only with `Config.capillary_on_contact`; otherwise it stays zero.
+    """
+    return {"tangential": (3,), "rolling": (3,), "sliding": (), "bridge": ()}
 
 
 def zero_history(lead_shape, dtype) -> dict[str, jax.Array]:
@@ -52,7 +57,7 @@ class ContactResult:
 
 
 def evaluate(geom: ContactGeometry, mix: ContactMix, history: dict, dt, *, rolling: bool = True,
-             capillary_fn=None, valid=None) -> ContactResult:
+             capillary_fn=None, valid=None, capillary_intact_fn=None) -> ContactResult:
     """Apply the law slots to one contact (broadcasts over leading axes).
 
     Args:
@@ -61,6 +66,9 @@ def evaluate(geom: ContactGeometry, mix: ContactMix, history: dict, dt, *, rolli
       capillary_fn: None, or a function (geom) -> attractive force magnitude [N] (the capillary
         slot, which sees the gap and so acts before contact).
       valid: Optional boolean mask (padding slots get exactly zero force and history).
+      capillary_intact_fn: None (bridges act at any gap up to rupture: LS-DYNA), or a function
+        (geom) -> bool "gap within the rupture distance": bridges then form only on contact and
+        persist while intact (`capillary.bridge_flag`, history "bridge").
     """
     in_contact = geom.overlap > 0.0
     if valid is not None:
@@ -77,6 +85,8 @@ def evaluate(geom: ContactGeometry, mix: ContactMix, history: dict, dt, *, rolli
     t1 = -jnp.cross(geom.arm1[..., None] * n, ft)
     t2 = -jnp.cross(geom.arm2[..., None] * n, ft)
     new_history = {"tangential": xi, "sliding": sliding, "rolling": history["rolling"]}
+    if "bridge" in history:
+        new_history["bridge"] = history["bridge"]
     # Slot 3: rolling resistance (eq. 10 with R_roll).
     if rolling:
         mr, theta = rolling_torque(
@@ -90,6 +100,13 @@ def evaluate(geom: ContactGeometry, mix: ContactMix, history: dict, dt, *, rolli
     # Slot 4: capillary attraction (eqs. 11-13): pulls body 1 towards body 2.
     if capillary_fn is not None:
         fc = capillary_fn(geom)
+        if capillary_intact_fn is not None:
+            # Formation on contact, kept until rupture (Willett et al. 2000; MercuryDPM).
+            bridge = bridge_flag(history["bridge"], geom.overlap, capillary_intact_fn(geom))
+            if valid is not None:
+                bridge = bridge & valid
+            fc = jnp.where(bridge, fc, 0.0)
+            new_history["bridge"] = bridge.astype(history["bridge"].dtype)
         if valid is not None:
             fc = jnp.where(valid, fc, 0.0)
         force = force - fc[..., None] * n
