@@ -9,7 +9,7 @@ import sys
 from .params import PARAM_UNITS, _DEFAULTS
 
 _SCENARIO_MODULES = {"column": "jaxdem.scenarios.column", "drop": "jaxdem.scenarios.drop",
-                     "slump": "jaxdem.scenarios.slump"}
+                     "slump": "jaxdem.scenarios.slump", "shpb": "jaxdem.scenarios.shpb"}
 
 
 def _param_help() -> str:

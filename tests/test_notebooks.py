@@ -9,7 +9,7 @@ from nbclient import NotebookClient
 HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-@pytest.mark.parametrize("name", ["drop_test.ipynb"])
+@pytest.mark.parametrize("name", ["drop_test.ipynb", "shpb.ipynb"])
 def test_notebook_executes(name, monkeypatch):
     monkeypatch.setenv("JAXDEM_NB_SCALE", "tiny")
     nb = nbformat.read(os.path.join(HERE, "notebooks", name), as_version=4)
