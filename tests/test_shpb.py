@@ -75,7 +75,8 @@ def test_shpb_forward_derivatives_match_central_differences():
         # stick and roll inside +-h (at h = 1e-4 one does: FD 29.8 vs 30.9; at 1e-5 and 1e-6 both 30.907).
         h = 1e-6
         fd_fr = (response(f0 + h, E0) - response(f0 - h, E0)) / (2 * h)
-        hE = 1e-4 * E0
+        # Likewise for E: relative steps 1e-5 to 1e-7 give 3.55994e-10 N/Pa (= jvp), 1e-4 gives 3.4956e-10.
+        hE = 1e-6 * E0
         fd_E = (response(f0, E0 + hE) - response(f0, E0 - hE)) / (2 * hE)
         assert float(val) > 0
         assert float(d_E) == pytest.approx(float(fd_E), rel=2e-3)
