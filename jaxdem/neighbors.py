@@ -35,6 +35,8 @@ class NeighborSpec:
       cell_extra_capacity: Extra per-cell slots of jax-md's cell list (grown on overflow).
       tri_cell_size, tri_grid, tri_cell_capacity: Uniform grid of the triangle search (cell
         width [m], cells per axis, triangles per cell), used above `DENSE_TRIANGLES` triangles.
+      tri_row_capacity: Most triangle candidates one grain keeps (bounding-sphere test) before
+        the exact distance test.
       range_scales_with_volume: The range is a capillary rupture distance computed for two r_max
         grains; a pair (r_i, r_j) then reaches only range * ((r_i^3 + r_j^3) / (2 r_max^3))^(1/3)
         (d_crit ~ V^(1/3), V ~ r_i^3 + r_j^3, eqs. 13 and Lian et al. 1993), which keeps wet
@@ -54,6 +56,7 @@ class NeighborSpec:
     tri_cell_size: float = 0.0
     tri_grid: tuple = ()
     tri_cell_capacity: int = 0
+    tri_row_capacity: int = 0
 
     @property
     def cutoff(self) -> float:
@@ -94,7 +97,8 @@ class PairList:
 def _fns_key(spec: NeighborSpec) -> NeighborSpec:
     # jax-md's functions depend only on the box and cutoffs, not on our capacities.
     return dataclasses.replace(spec, pair_capacity=0, candidate_capacity=0, wall_capacity=0, cell_extra_capacity=0,
-                               range_scales_with_volume=False, tri_cell_size=0.0, tri_grid=(), tri_cell_capacity=0)
+                               range_scales_with_volume=False, tri_cell_size=0.0, tri_grid=(), tri_cell_capacity=0,
+                               tri_row_capacity=0)
 
 
 @functools.lru_cache(maxsize=32)
@@ -155,7 +159,6 @@ def _wall_rows(position, radius, active, walls, spec: NeighborSpec):
     """Per-particle rows of global wall indices within reach (W = none), (N, M), and a grid overflow flag."""
     from .walls import wall_geometry
 
-    N = position.shape[0]
     P, C, T = walls.counts
     W = P + C + T
     reach = spec.interaction_range + spec.skin
@@ -194,8 +197,9 @@ def triangle_grid(walls, spec: NeighborSpec, margin: float = 1.25):
     return float(h), dims, int(np.ceil(per_cell * 1.5)) + 4
 
 
-def _triangle_rows_grid(position, radius, active, walls, spec: NeighborSpec):
-    """(N, 27 K) triangle candidates of each grain from a uniform grid of triangle centroids."""
+def _triangle_candidates(position, radius, active, walls, spec: NeighborSpec):
+    """(N, 27 K) triangle candidates from the grid that pass a bounding-sphere test, their mask,
+    and the per-cell overflow flag."""
     tri = walls.tri_vertices
     T = tri.shape[0]
     h, dims, K = spec.tri_cell_size, spec.tri_grid, spec.tri_cell_capacity
@@ -222,12 +226,37 @@ def _triangle_rows_grid(position, radius, active, walls, spec: NeighborSpec):
     cand = jnp.where(inside[..., None], table[jnp.clip(pflat, 0, n_cells - 1)], T).reshape(position.shape[0], -1)
     ok = cand < T
     k = jnp.where(ok, cand, 0)
+    gap = jnp.linalg.norm(position[:, None] - cen[k], axis=-1) - rad[k] - radius[:, None]
+    ok = ok & (gap < spec.interaction_range + spec.skin) & active[:, None]
+    return cand, ok, overflow
+
+
+def _triangle_rows_grid(position, radius, active, walls, spec: NeighborSpec):
+    """(N, M) triangle candidates of each grain from a uniform grid of triangle centroids.
+
+    A cheap bounding-sphere test runs on all 27 K slots; the exact distance only on the first M
+    survivors of each row (exact tests on every slot need (N, 27 K, 3) temporaries: GBs for an FEM
+    sleeve around 17,000 grains).
+    """
     from .walls import triangle_closest
 
-    # Exact distance, as the dense search uses: a bounding-sphere test alone keeps ~10x more entries.
-    _, _, dist, _ = triangle_closest(position[:, None, :], tri[k])
-    ok = ok & (dist - radius[:, None] < spec.interaction_range + spec.skin) & active[:, None]
+    T = walls.tri_vertices.shape[0]
+    cand, ok, overflow = _triangle_candidates(position, radius, active, walls, spec)
+    M = spec.tri_row_capacity
+    overflow = overflow | jnp.any(jnp.sum(ok, axis=1) > M)
+    cand = jnp.sort(jnp.where(ok, cand, T), axis=1)[:, :M]
+    ok = cand < T
+    k = jnp.where(ok, cand, 0)
+    # Exact distance, as the dense search uses: the bounding-sphere test alone keeps ~10x more.
+    _, _, dist, _ = triangle_closest(position[:, None, :], walls.tri_vertices[k])
+    ok = ok & (dist - radius[:, None] < spec.interaction_range + spec.skin)
     return jnp.where(ok, cand, T), overflow
+
+
+def _tri_row_count(position, radius, active, walls, spec: NeighborSpec) -> int:
+    """Host: the most bounding-sphere triangle candidates of one grain (sizes `tri_row_capacity`)."""
+    _, ok, _ = _triangle_candidates(position, radius, active, walls, spec)
+    return int(jnp.max(jnp.sum(ok, axis=1)))
 
 
 def _compact_walls(position, radius, active, walls, spec: NeighborSpec, capacity: int):
@@ -303,6 +332,8 @@ def allocate(position, radius, active, spec: NeighborSpec, walls=None, capacity_
     if walls.counts[2] > DENSE_TRIANGLES:
         h, dims, K = triangle_grid(walls, spec)
         spec = dataclasses.replace(spec, tri_cell_size=h, tri_grid=dims, tri_cell_capacity=max(K, spec.tri_cell_capacity))
+        M = int(_tri_row_count(position, radius, active, walls, spec) * 1.5) + 16
+        spec = dataclasses.replace(spec, tri_row_capacity=max(M, spec.tri_row_capacity))
     wcount = int(_wall_rows(position, radius, active, walls, spec)[0].__lt__(W).sum()) if W else 0
     # Grains arriving at a wall (a settling column) fill it; leave room for a full layer.
     wcap = max(int(spec.wall_capacity), int(wcount * capacity_factor) + 64,
@@ -373,7 +404,8 @@ def grown(spec: NeighborSpec, factor: float = 1.6) -> NeighborSpec:
                                candidate_capacity=int(spec.candidate_capacity * factor) + 64,
                                wall_capacity=int(spec.wall_capacity * factor) + 64,
                                cell_extra_capacity=max(2, 2 * spec.cell_extra_capacity),
-                               tri_cell_capacity=int(spec.tri_cell_capacity * factor) + 4 if spec.tri_grid else 0)
+                               tri_cell_capacity=int(spec.tri_cell_capacity * factor) + 4 if spec.tri_grid else 0,
+                               tri_row_capacity=int(spec.tri_row_capacity * factor) + 8 if spec.tri_grid else 0)
 
 
 def maybe_rebuild(pairs: PairList, history: dict, wall_history: dict, position, radius, active, walls,
