@@ -71,6 +71,17 @@ def main(argv=None) -> int:
     sw.add_argument("--out", required=True, help="output folder (table.csv, table.json, one folder per case)")
     sw.add_argument("--float64", action="store_true")
     sw.add_argument("--quiet", action="store_true")
+    cal = sub.add_parser("calibrate", help="fit fricr and fricd to the slump test with optax (writes DIR/summary.json)",
+                         formatter_class=argparse.RawDescriptionHelpFormatter, epilog=epilog)
+    cal.add_argument("scenario", choices=["slump"])
+    cal.add_argument("--scale", choices=["calibration", "small", "full"], default="calibration",
+                     help="calibration: the reduced slump of calibration/README.md (2-core CPU); full: GPU work")
+    cal.add_argument("--init", default="fricr=0.1,fricd=0.3", help="starting point, e.g. fricr=0.3,fricd=0.1")
+    cal.add_argument("--seeds", default="0,1,2,3", help="comma-separated specimen seeds of the ensemble")
+    cal.add_argument("--max-iter", type=int, default=8, help="optimiser iterations")
+    cal.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a parameter (repeatable)")
+    cal.add_argument("--out", required=True, help="output folder")
+    cal.add_argument("--quiet", action="store_true")
     b = sub.add_parser("bench", help="time steady stepping of a settled column; prints one JSON line")
     b.add_argument("--particles", type=int, default=32000, help="number of grains (river sand, 14 mm tube)")
     b.add_argument("--steps", type=int, default=2000, help="timed steps")
@@ -105,6 +116,31 @@ def main(argv=None) -> int:
             for r in rows:
                 print(json.dumps(r))
             print(f"table in {args.out}/table.csv and table.json")
+        elif args.command == "calibrate":
+            from . import enable_float64
+            from .scenarios import slump
+
+            enable_float64()  # resting piles need float64 (README, Precision)
+            init = {}
+            for item in args.init.split(","):
+                if not item.strip():
+                    continue
+                k, _, v = item.partition("=")
+                if k.strip() not in ("fricr", "fricd") or not v:
+                    raise ValueError(f"--init expects fricr=VALUE,fricd=VALUE, got {item!r}")
+                try:
+                    init[k.strip()] = float(v)
+                except ValueError:
+                    raise ValueError(f"--init field '{k.strip()}' [-] must be a number, got {v!r}") from None
+            seeds = tuple(int(v) for v in args.seeds.split(",") if v.strip())
+            if not seeds:
+                raise ValueError("--seeds needs at least one seed")
+            summary = slump.calibrate_slump(args.out, init={"fricr": 0.1, "fricd": 0.3, **init}, seeds=seeds,
+                                            max_iter=args.max_iter, scale=args.scale, progress=not args.quiet,
+                                            **_parse_sets(args.set))
+            print(json.dumps({k: summary.get(k) for k in ("target", "initial", "fitted", "achieved", "gradient_method",
+                                                          "simulations")}, indent=1, default=str))
+            print(f"summary in {args.out}/summary.json")
         elif args.command == "bench":
             from .bench import bench_main
 

@@ -70,3 +70,11 @@ def test_cli_help_lists_parameters_with_units():
     assert r.returncode == 0
     for k in ("fricr", "fricd", "NDAMP", "[Pa]", "[m/s^2]", "tube_diameter"):
         assert k in r.stdout
+
+
+def test_cli_calibrate_rejects_bad_init(tmp_path, capsys):
+    from jaxdem.cli import main
+
+    assert main(["calibrate", "slump", "--init", "fricr=abc", "--out", str(tmp_path)]) == 2
+    assert "fricr" in capsys.readouterr().err
+    assert main(["calibrate", "slump", "--init", "NDAMP=0.5", "--out", str(tmp_path)]) == 2

@@ -9,6 +9,7 @@ and angle of repose (flank fit of the radial profile, spec PHYSICS 9), the profi
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
 
@@ -157,3 +158,399 @@ def _profile_png(path, c, h, window, angle):
     ax.axvspan(window[0] * 1e3, window[1] * 1e3, alpha=0.2, label=f"flank fit: {angle:.1f} deg")
     ax.set_xlabel("radius [mm]"); ax.set_ylabel("surface height [mm]"); ax.legend()
     fig.tight_layout(); fig.savefig(path); plt.close(fig)
+
+
+# ----------------------------------------------------------------------------------------------
+# Calibration support: prepare the levelled columns once per seed, then lift with given Params.
+# ----------------------------------------------------------------------------------------------
+
+# The reduced "calibration" scale used on a 2-core CPU (documented in calibration/README.md).
+# Geometry: the paper's tube and fill halved (14 x 8 mm -> 7 x 4 mm, aspect kept), grains twice
+# the paper's diameters (size_scale 2: tube/grain diameter ratio 10 instead of 41). Grains 1000x
+# softer (E = 70 MPa: dt ~ E^-1/2 is 32x longer; the resting overlaps stay < 0.5 % of a radius,
+# measured overlaps are reported by `lift`). Lift at 0.1 m/s instead of 0.05 m/s and settle
+# 20 ms after the tube has cleared the pile (a static step count, needed for the rollout).
+CALIBRATION_SCALE = {
+    "tube_diameter": 7.0e-3, "fill_height": 4.0e-3, "size_scale": 2.0, "lift_speed": 0.1,
+    "prep_time": 0.03, "relax_time": 0.005, "youngs_modulus": 70e6,
+}
+CALIBRATION_SETTLE_S = 0.02  # simulated time after the tube clears the pile [s]
+
+
+class NeighbourOverflow(RuntimeError):
+    """A lift overflowed the shared neighbour capacity (caller grows and re-runs from the start)."""
+
+
+@dataclasses.dataclass
+class PreparedSlump:
+    """Levelled columns, one per seed, padded to one particle count and one static `Config`.
+
+    Attributes:
+      states: Batched `State` (leading member axis), the tube already moving up at `lift_speed`.
+      config: Shared static config (capacities harmonised over the members).
+      params: Base `Params` (dt resolved) used to prepare the columns.
+      sv: Scenario values. seeds: the seeds. n_grains: real grains per member (the rest are
+        inactive ghost grains parked at the plate's edge, outside every measurement).
+      n_steps: Static number of lift + settle steps. t_clear: time for the tube to clear [s].
+      settle_s: simulated time after clearing [s].
+    """
+
+    states: State
+    config: object
+    params: object
+    sv: dict
+    seeds: tuple
+    n_grains: tuple
+    n_steps: int
+    t_clear: float
+    settle_s: float
+
+    def member(self, k: int) -> State:
+        return jax.tree_util.tree_map(lambda a: a[k], self.states)
+
+    @property
+    def n_members(self) -> int:
+        return len(self.seeds)
+
+    def grow(self, factor: float = 1.5) -> None:
+        """Enlarge the shared capacities (after an overflow), histories carried."""
+        from ..batch import grow_batched
+
+        self.states, self.config = grow_batched(self.states, self.config, factor)
+
+    def describe(self) -> dict:
+        return {"seeds": list(self.seeds), "grains_per_seed": list(self.n_grains), "n_steps_lift": self.n_steps,
+                "time_step_s": float(self.params.dt), "lift_time_s": self.n_steps * float(self.params.dt),
+                "t_clear_s": self.t_clear, "settle_after_clear_s": self.settle_s,
+                "scenario_parameters": self.sv, "base_parameters": self.params.to_dict()}
+
+
+def _pad_state(state: State, n_pad: int, walls, kw) -> State:
+    """`state` with inactive ghost grains appended up to `n_pad`, pair and wall history carried."""
+    from ..neighbors import _wall_key
+
+    N = state.n
+    extra = n_pad - N
+    x, r = np.asarray(state.position), np.asarray(state.radius)
+    if extra < 0:
+        raise ValueError(f"n_pad = {n_pad} is below the particle count {N}")
+    lo, hi = np.asarray(kw["box_lo"]), np.asarray(kw["box_hi"])
+    rmax = float(r.max())
+    step = 3.0 * rmax
+    # Ghosts: a row along each side of the plate, clear of each other and of every real grain.
+    along = np.arange(lo[1] + 2 * rmax, hi[1] - 2 * rmax, step)
+    slots = [(xx, yy) for xx in (hi[0] - 2 * rmax, lo[0] + 2 * rmax) for yy in along]
+    if extra > len(slots):
+        raise ValueError(f"Cannot park {extra} ghost grains on the plate's edge ({len(slots)} slots)")
+    zg = 0.5 * (lo[2] + hi[2])
+    g = np.array([[a, b, zg] for a, b in slots[:extra]]).reshape(-1, 3)
+    xp = np.concatenate([x, g])
+    rp = np.concatenate([r, np.full(extra, r.min())])
+    z3 = np.zeros((extra, 3))
+    new, config = make_state(xp, rp, velocity=np.concatenate([np.asarray(state.velocity), z3]),
+                             angular_velocity=np.concatenate([np.asarray(state.angular_velocity), z3]),
+                             walls=walls, **kw)
+    M = n_pad
+    i, j = np.asarray(state.pairs.i), np.asarray(state.pairs.j)
+    ok = i < N
+    oi = jnp.asarray(np.where(ok, i, M), jnp.int32)
+    oj = jnp.asarray(np.where(ok, j, M), jnp.int32)
+    hist = remap_by_key(_pair_key(oi, oj, M), _pair_key(new.pairs.i, new.pairs.j, M), new.pairs.i < M,
+                        state.pair_history)
+    W = sum(walls.counts)
+    wp = np.asarray(state.pairs.wall_p)
+    owp = jnp.asarray(np.where(wp < N, wp, M), jnp.int32)
+    whist = remap_by_key(_wall_key(owp, state.pairs.wall_w, W), _wall_key(new.pairs.wall_p, new.pairs.wall_w, W),
+                         new.pairs.wall_p < M, state.wall_history)
+    active = jnp.asarray(np.arange(M) < N)
+    return new.replace(pair_history=hist, wall_history=whist, active=active, time=state.time), config
+
+
+def _harmonise(states, config, factor: float):
+    """Members rebuilt into one shared spec (largest capacities x `factor`) and one jax-md
+    candidate-list template, histories carried (as `batch.grow_batched`, for a list of states)."""
+    from ..batch import _rebuild
+    from ..neighbors import allocate, grown
+
+    spec = grown(config.neighbors, 1.0)
+    built = [allocate(m.position, m.radius, m.active, spec, walls=m.walls, capacity_factor=factor) for m in states]
+    spec = dataclasses.replace(spec, pair_capacity=max(b[1].pair_capacity for b in built),
+                               wall_capacity=max(b[1].wall_capacity for b in built),
+                               candidate_capacity=max(b[1].candidate_capacity for b in built),
+                               cell_extra_capacity=max(b[1].cell_extra_capacity for b in built))
+    template = max((b[0].candidates for b in built), key=lambda c: c.idx.shape[1])
+    config = dataclasses.replace(config, neighbors=spec)
+    out = [_rebuild(m.replace(pairs=dataclasses.replace(m.pairs, candidates=template, overflow=jnp.asarray(False))),
+                    config) for m in states]
+    if any(bool(o.pairs.overflow) for o in out):
+        return _harmonise(out, config, 1.5)
+    return out, config
+
+
+def prepare_columns(seeds=(0, 1, 2, 3), scale: str = "small", dtype: str = "float64", progress: bool = False,
+                    settle_s: float = CALIBRATION_SETTLE_S, headroom: float = 1.3, n_pad: int | None = None,
+                    **overrides) -> PreparedSlump:
+    """Fill, settle and level one column per seed ONCE (common random numbers for every later
+    parameter value), pad them to one particle count, harmonise their neighbour capacities and
+    start the tube moving. `overrides` as for `build` (physical values here only shape the
+    preparation; the lift takes its own `Params`). Use `**CALIBRATION_SCALE` for the reduced
+    calibration scale."""
+    from ..batch import stack
+
+    built = []
+    for s in seeds:
+        built.append(build(scale, int(s), dtype, progress, **overrides))
+    sv = built[0][3]
+    params = built[0][2]
+    n_real = [b[0].n for b in built]
+    M = n_pad or max(n_real)
+    # One domain (member 0's box; every member's grains lie well inside it) and one static config.
+    box = dict(box_lo=built[0][1].neighbors.box_lo, box_hi=built[0][1].neighbors.box_hi, dtype=dtype)
+    states, configs = [], []
+    for st, _, _, _ in built:
+        ps, cf = _pad_state(st, M, st.walls, box)
+        w = ps.walls
+        ps = ps.replace(walls=dataclasses.replace(
+            w, cyl_velocity=jnp.zeros_like(w.cyl_velocity).at[:, 2].set(sv["lift_speed"])))
+        states.append(ps)
+        configs.append(cf)
+    states, config = _harmonise(states, configs[0], headroom)
+    batch = stack(states)
+    rmax = float(np.max(np.asarray(states[0].radius)))
+    t_clear = (sv["fill_height"] + 2 * rmax) / sv["lift_speed"]
+    n_steps = int(math.ceil((t_clear + settle_s) / float(params.dt)))
+    return PreparedSlump(states=batch, config=config, params=params, sv=sv, seeds=tuple(int(s) for s in seeds),
+                         n_grains=tuple(n_real), n_steps=n_steps, t_clear=t_clear, settle_s=settle_s)
+
+
+def soft_pile_height(position, radius, active, centre_radius: float, temperature: float, edge_softness: float):
+    """Differentiable pile height [m] (jax): a softmax-weighted mean of the grain tops within a soft
+    central disc (weights m_i exp(top_i / T), m_i = sigmoid((centre_radius - rho_i) / edge)).
+    With T about a grain radius it averages the few highest central tops, like `measure.pile_height`
+    (mean of the top 5); its bias against the hard value is reported by the calibration driver."""
+    x = jnp.asarray(position)
+    rho = jnp.sqrt(x[:, 0] ** 2 + x[:, 1] ** 2 + 1e-30)
+    top = x[:, 2] + jnp.asarray(radius)
+    logm = jax.nn.log_sigmoid((centre_radius - rho) / edge_softness) + jnp.where(active, 0.0, -1e4)
+    logw = logm + top / temperature
+    w = jax.nn.softmax(logw)
+    return jnp.sum(w * top)
+
+
+def centre_radius(sv: dict) -> float:
+    """Radius of the central disc of the pile-height measurement [m] (as in `run_slump`)."""
+    from ..packing import SIZE_DISTRIBUTIONS
+
+    rmax = 0.5 * float(SIZE_DISTRIBUTIONS["river_sand"][0].max()) * sv["size_scale"]
+    return max(1.0e-3, 2 * rmax)
+
+
+def measure_soft(state: State, sv: dict, n_bins: int = 40):
+    """(H [mm], angle [deg]) of a pile, differentiable (jax; ghost grains excluded).
+
+    H: `soft_pile_height` in the disc of `centre_radius(sv)`, temperature 0.1 mm x size_scale.
+    Angle: `measure.soft_radial_profile` (bins of `profile_bin`, T = 0.02 mm, edges 0.01 mm) and
+    `measure.soft_angle_of_repose` (flank between 0.2 and 0.8 of the top). Ghost grains sit far
+    outside the profile's bins (at the plate's edge) and are masked out of H.
+    """
+    r = state.radius
+    H = soft_pile_height(state.position, r, state.active, centre_radius=centre_radius(sv),
+                         temperature=0.1e-3 * sv["size_scale"], edge_softness=1e-5)
+    c, h, mass = measure.soft_radial_profile(state.position, r, sv["profile_bin"], n_bins, 2e-5, 1e-5)
+    angle = measure.soft_angle_of_repose(c, h, mass)
+    return jnp.stack([H * 1e3, angle])
+
+
+def measure_hard(state: State, sv: dict) -> dict:
+    """Hard estimators (measure.radial_profile / angle_of_repose / pile_height) on the host."""
+    act = np.asarray(state.active)
+    x, r = np.asarray(state.position), np.asarray(state.radius)
+    c, h = measure.radial_profile(x, r, act, bin_width=sv["profile_bin"])
+    angle, window = measure.angle_of_repose(c, h)
+    H = measure.pile_height(x, r, act, centre_radius=max(1.0e-3, 2 * float(r.max())))
+    return {"pile_height_mm": H * 1e3, "angle_of_repose_deg": angle, "flank_window_mm": [window[0] * 1e3, window[1] * 1e3]}
+
+
+def lift(prepared: PreparedSlump, params, k: int, n_steps: int | None = None) -> State:
+    """Lift + collapse + settle of member k with `params` (primal; one compilation for all members
+    and parameter values). Raises NeighbourOverflow if the shared capacity overflowed."""
+    from ..simulate import advance
+
+    s = advance(prepared.member(k), params, prepared.config, jnp.asarray(n_steps or prepared.n_steps, jnp.int32))
+    bits = int(s.status)
+    if bits & 1:
+        raise NeighbourOverflow(f"member {k}: neighbour overflow during the lift")
+    if bits & 2:
+        from ..simulate import SimulationError
+        raise SimulationError(f"member {k}: non-finite state during the lift")
+    return s
+
+
+def max_overlap_ratio(state: State) -> float:
+    """Largest grain-grain overlap as a fraction of the smaller radius (host, brute force)."""
+    x, r, a = np.asarray(state.position), np.asarray(state.radius), np.asarray(state.active)
+    x, r = x[a], r[a]
+    i, j = np.triu_indices(len(r), 1)
+    d = r[i] + r[j] - np.linalg.norm(x[i] - x[j], axis=1)
+    return float(np.max(np.maximum(d, 0) / np.minimum(r[i], r[j])))
+
+
+class SlumpEnsemble:
+    """The slump as a calibration model (see `jaxdem.calibrate`): theta -> per-seed (H [mm], angle
+    [deg]) from the differentiable estimators after the lift, for the prepared members.
+
+    `names`: the calibrated Params fields (default fricr, fricd); `fixed`: other Params values.
+    Counts every lift in `simulations`; keeps the hard estimators of the last evaluation in
+    `last_hard`. Overflow: grows the shared capacity and re-runs the member from its start.
+    """
+
+    def __init__(self, prepared: PreparedSlump, names=("fricr", "fricd"), fixed: dict | None = None,
+                 progress: bool = False):
+        self.prepared = prepared
+        self.names = tuple(names)
+        self.fixed = dict(fixed or {})
+        self.progress = progress
+        self.simulations = 0
+        self.last_hard = []
+        self.last_states = []
+        self.observe = functools.partial(measure_soft, sv=_Frozen(prepared.sv))
+
+    @property
+    def n_members(self) -> int:
+        return self.prepared.n_members
+
+    def params_for(self, theta):
+        vals = {k: float(v) for k, v in zip(self.names, np.asarray(theta, float))}
+        return self.prepared.params.replace(**{**self.fixed, **vals})
+
+    def _member(self, theta, k):
+        while True:
+            try:
+                return lift(self.prepared, self.params_for(theta), k)
+            except NeighbourOverflow:
+                self.prepared.grow(1.5)
+
+    def evaluate(self, theta, chunk: int | None = None) -> np.ndarray:
+        """Per-member soft outputs (M, K) at the end of the lift. With `chunk`, the lift runs in
+        chunks and `self.last_horizon_outputs` (M, chunks, K) keeps the outputs after each."""
+        from ..simulate import advance
+
+        ys, self.last_hard, self.last_states, self.last_horizon_outputs = [], [], [], []
+        for k in range(self.n_members):
+            if chunk:
+                while True:
+                    s, hz, done, p = self.prepared.member(k), [], 0, self.params_for(theta)
+                    while done < self.prepared.n_steps:
+                        n = min(chunk, self.prepared.n_steps - done)
+                        s = advance(s, p, self.prepared.config, jnp.asarray(n, jnp.int32))
+                        done += n
+                        hz.append(np.asarray(self.observe(s)))
+                    if int(s.status) & 1:
+                        self.prepared.grow(1.5)
+                        continue
+                    break
+                self.last_horizon_outputs.append(hz)
+            else:
+                s = self._member(theta, k)
+            self.simulations += 1
+            ys.append(np.asarray(self.observe(s)))
+            self.last_hard.append(measure_hard(s, self.prepared.sv))
+            self.last_states.append(s)
+        if chunk:
+            self.last_horizon_outputs = np.asarray(self.last_horizon_outputs)
+        return np.stack(ys)
+
+    def evaluate_jvp(self, theta, chunk: int | None = None, members=None):
+        """Per-member outputs (M, K) and forward-mode derivatives (M, K, P) at the end of the lift.
+        With `chunk`, `self.last_horizons` keeps [(steps, y, dy)] of every member after each chunk."""
+        from ..calibrate import Overflow, jvp_run
+
+        ys, dys, self.last_horizons = [], [], []
+        dirs = [{k: 1.0} for k in self.names]
+        for k in (range(self.n_members) if members is None else members):
+            while True:
+                try:
+                    hist = jvp_run(self.prepared.member(k), self.params_for(theta), self.prepared.config,
+                                   self.prepared.n_steps, dirs, self.observe, chunk=chunk)
+                    break
+                except Overflow:
+                    self.prepared.grow(1.5)
+            self.simulations += 1
+            self.last_horizons.append(hist)
+            ys.append(hist[-1][1])
+            dys.append(hist[-1][2])
+        return np.stack(ys), np.stack(dys)
+
+
+class _Frozen(dict):
+    """A hashable read-only dict (scenario values passed to a static jit argument)."""
+
+    def __hash__(self):
+        return hash(tuple(sorted((k, v if not isinstance(v, list) else tuple(v)) for k, v in self.items())))
+
+    def __setitem__(self, *a):
+        raise TypeError("frozen")
+
+
+def full_scale_estimate(ms_per_step: float | None = None, particles: int = 32000, dtype: str = "float64",
+                        lift_speed: float = 0.05, settle_s: float = 0.1, measure_steps: int = 0) -> dict:
+    """Estimate of one full-scale slump on this machine: steps of the lift + settle at the paper's
+    grain size and stiffness (dt from eq. (5) with TSSFAC 0.1) times the measured ms/step of a
+    `particles`-grain column (measured here with `measure_steps` > 0 via `jaxdem.bench`)."""
+    from ..params import make_params
+    from ..simulate import default_time_step
+
+    r = packing.sample_radii(1000, "river_sand", 0)
+    dt = default_time_step(r, make_params())
+    t = (8.0e-3 + 0.46e-3) / lift_speed + settle_s
+    out = {"particles": particles, "time_step_s": dt, "simulated_time_s": t, "steps": int(math.ceil(t / dt)),
+           "assumptions": f"full scale, E = 70 GPa, lift {lift_speed} m/s until clear + {settle_s} s settle"}
+    if measure_steps:
+        from ..bench import bench_main
+
+        b = bench_main(particles, measure_steps, dtype)
+        ms_per_step = 1e3 * particles / b["particle_steps_per_s"]
+        out["bench"] = b
+    if ms_per_step:
+        out["ms_per_step"] = ms_per_step
+        out["wall_time_estimate_s"] = ms_per_step * 1e-3 * out["steps"]
+        out["wall_time_estimate_h"] = out["wall_time_estimate_s"] / 3600.0
+    return out
+
+
+CALIBRATION_BOUNDS = {"fricr": (0.005, 1.0), "fricd": (0.01, 1.5)}
+
+
+def calibration_target(sv: dict) -> tuple[dict, dict]:
+    """(target, sigma) of the fit at the scale of `sv`: H = 7.0/8.0 of the fill height (the paper's
+    7.0 mm of an 8 mm fill, scaled with the fill), angle 21.3 +- 0.9 deg kept; sigma_H = the
+    angle's relative uncertainty (0.9/21.3 = 4.2 %) applied to H (the paper gives none for H)."""
+    H = 7.0 / 8.0 * sv["fill_height"] * 1e3
+    return {"H_mm": H, "angle_deg": 21.3}, {"H_mm": 0.9 / 21.3 * H, "angle_deg": 0.9}
+
+
+def calibrate_slump(out: str, init: dict | None = None, seeds=(0, 1, 2, 3), max_iter: int = 8, fd_rel: float = 0.25,
+                    scale: str = "calibration", progress: bool = True, **overrides) -> dict:
+    """Fit (fricr, fricd) to the slump target with optax (CRN central FD of the ensemble mean,
+    adam on the logit box, lr 0.5 x 0.9^k, fitted = mean of the last half of the iterates); writes
+    `out/summary.json` after every iteration.
+
+    scale 'calibration' = `CALIBRATION_SCALE` (2-core CPU), 'small'/'full' = the scenario's own
+    sizes (full: GPU work). `overrides`: scenario or physical values, as for `build`.
+    """
+    import optax
+
+    from .. import calibrate as cal
+
+    kw = dict(CALIBRATION_SCALE) if scale == "calibration" else {}
+    kw.update(overrides)
+    prep = prepare_columns(seeds=seeds, scale="small" if scale == "calibration" else scale, progress=progress, **kw)
+    model = SlumpEnsemble(prep)
+    target, sigma = calibration_target(prep.sv)
+    sched = optax.exponential_decay(0.5, transition_steps=1, decay_rate=0.9)
+    prepare_out(out)
+    return cal.calibrate(model, target, sigma, init or {"fricr": 0.1, "fricd": 0.3}, CALIBRATION_BOUNDS,
+                         method="crn_fd", fd_steps={"fricr": fd_rel, "fricd": fd_rel}, learning_rate=sched,
+                         optimizer=optax.adam(sched), max_iter=max_iter, loss_tol=0.25,
+                         out=os.path.join(out, "summary.json"), progress=progress,
+                         extra={"scale": {"name": scale, **prep.describe()}, "seeds": list(seeds)})

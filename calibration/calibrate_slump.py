@@ -1,0 +1,205 @@
+"""Calibrate fricr (rolling friction) and fricd (particle-wall friction) to the slump test with optax.
+
+One command (about 1.5-2 h on 2 shared CPU cores; every stage writes its JSON incrementally):
+
+    python calibration/calibrate_slump.py --stage all --out calibration/results
+
+Stages (`--stage`, comma-separated): `study` (single-trajectory forward-mode derivatives vs
+common-random-number central finite differences of the ensemble mean, at 4 horizons, several
+steps), `real` (fit to the paper's target at the reduced scale), `synthetic` (recover known
+parameters from 3 starts), `grid` (baseline: grid search with the real fit's simulation budget).
+Scale: `jaxdem.scenarios.slump.CALIBRATION_SCALE` (see calibration/README.md for what is scaled).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+
+import jaxdem  # noqa: E402
+
+jaxdem.enable_float64()
+
+from jaxdem import calibrate as cal  # noqa: E402
+from jaxdem.scenarios import slump  # noqa: E402
+
+PAPER = {"fricr": 0.1, "fricd": 0.3}
+BOUNDS = slump.CALIBRATION_BOUNDS
+TRUTH = {"fricr": 0.3, "fricd": 0.6}
+STARTS = [{"fricr": 0.1, "fricd": 0.3}, {"fricr": 0.7, "fricd": 0.15}, {"fricr": 0.05, "fricd": 1.0}]
+FD_REL = 0.25          # central FD step, fraction of the parameter (chosen from the gradient study)
+STUDY_STEPS = (0.1, 0.25, 0.5)
+
+
+def targets(sv):
+    """Reduced-scale target: H = 7.0/8.0 of the fill height, angle 21.3 +- 0.9 deg kept
+    (`slump.calibration_target`)."""
+    return slump.calibration_target(sv)
+
+
+def param_uncertainty(summary):
+    """Seed-noise uncertainty of the fitted parameters: the ensemble-mean output's standard error
+    (member spread / sqrt(M) at the fitted point) mapped through the last Jacobian's inverse."""
+    it = summary["iterations"][-1]
+    J = np.asarray(it["jacobian"])
+    Y = np.asarray(summary["achieved_members"])
+    cov_y = np.cov(Y.T) / Y.shape[0]
+    try:
+        Ji = np.linalg.inv(J)
+    except np.linalg.LinAlgError:
+        return None
+    cov_t = Ji @ cov_y @ Ji.T
+    return {"sd": dict(zip(summary["fitted"], np.sqrt(np.diag(cov_t)).tolist())),
+            "correlation": float(cov_t[0, 1] / math.sqrt(cov_t[0, 0] * cov_t[1, 1])),
+            "jacobian_condition_number": float(np.linalg.cond(J))}
+
+
+def study(model, out, theta0=PAPER):
+    prep = model.prepared
+    th = np.array([theta0[k] for k in model.names])
+    chunk = int(math.ceil(prep.n_steps / 4))
+    dt = float(prep.params.dt)
+    res = {"theta0": theta0, "seeds": list(prep.seeds), "chunk_steps": chunk,
+           "horizons_s": [min(prep.n_steps, chunk * (q + 1)) * dt for q in range(4)], "t_clear_s": prep.t_clear,
+           "outputs": ["H_mm (soft)", "angle_deg (soft)"], "scale": prep.describe()}
+    path = os.path.join(out, "gradient_study.json")
+    t0 = time.perf_counter()
+    model.evaluate(th, chunk=chunk)
+    res["centre_members"] = model.last_horizon_outputs.tolist()
+    res["centre_hard"] = model.last_hard
+    res["sim_wall_time_s"] = (time.perf_counter() - t0) / model.n_members
+    cal.write_json(path, res)
+    t0 = time.perf_counter()
+    model.evaluate_jvp(th, chunk=chunk)
+    res["jvp_wall_time_s"] = (time.perf_counter() - t0) / model.n_members
+    # jvp per member and horizon: [member][horizon] = (y, dy (K, P))
+    res["jvp_members"] = [[{"steps": h[0], "y": h[1].tolist(), "dy": h[2].tolist()} for h in hist]
+                          for hist in model.last_horizons]
+    cal.write_json(path, res)
+    fd = {}
+    for p, name in enumerate(model.names):
+        for rel in STUDY_STEPS:
+            h = rel * th[p]
+            e = np.zeros_like(th)
+            e[p] = h
+            model.evaluate(th + e, chunk=chunk)
+            yp = model.last_horizon_outputs
+            model.evaluate(th - e, chunk=chunk)
+            ym = model.last_horizon_outputs
+            d = (yp - ym) / (2 * h)  # (M, horizons, K)
+            fd[f"{name}:{rel}"] = {"param": name, "rel_step": rel, "h": h, "mean": d.mean(0).tolist(),
+                                   "se": (d.std(0, ddof=1) / math.sqrt(d.shape[0])).tolist(),
+                                   "members": d.tolist()}
+            res["fd"] = fd
+            cal.write_json(path, res)
+            print(f"[study] FD {name} rel {rel}: end {np.round(d.mean(0)[-1], 3).tolist()} "
+                  f"+- {np.round(d.std(0, ddof=1)[-1] / math.sqrt(d.shape[0]), 3).tolist()}", file=sys.stderr)
+    # Summary table per horizon and parameter.
+    table = []
+    J = np.array([[[m[q]["dy"] for q in range(4)] for m in res["jvp_members"]]])[0]  # (M, 4, K, P)
+    for q in range(4):
+        for p, name in enumerate(model.names):
+            row = {"horizon_s": res["horizons_s"][q], "param": name,
+                   "jvp_members": J[:, q, :, p].tolist(), "jvp_mean": J[:, q, :, p].mean(0).tolist(),
+                   "jvp_se": (J[:, q, :, p].std(0, ddof=1) / math.sqrt(J.shape[0])).tolist()}
+            for rel in STUDY_STEPS:
+                f = fd[f"{name}:{rel}"]
+                row[f"fd_rel{rel}_mean"] = f["mean"][q]
+                row[f"fd_rel{rel}_se"] = f["se"][q]
+            table.append(row)
+    res["table"] = table
+    res["wall_time_s_total"] = time.perf_counter() - t0
+    cal.write_json(path, res)
+    return res
+
+
+def fit(model, target, sigma, init, out_path, max_iter, extra, lr0=0.5, decay=0.9, fitted="average"):
+    import optax
+
+    sched = optax.exponential_decay(lr0, transition_steps=1, decay_rate=decay)
+    extra = {**extra, "learning_rate_schedule": f"adam, lr = {lr0} x {decay}^k"}
+    s = cal.calibrate(model, target, sigma, init, BOUNDS, method="crn_fd", fd_steps={k: FD_REL for k in model.names},
+                      learning_rate=sched, optimizer=optax.adam(sched), max_iter=max_iter, loss_tol=0.25,
+                      out=out_path, extra=extra, fitted=fitted)
+    s["fitted_uncertainty"] = param_uncertainty(s)
+    cal.write_json(out_path, s)
+    return s
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--stage", default="all", help="study,real,synthetic,grid or all")
+    ap.add_argument("--seeds", default="0,1,2,3")
+    ap.add_argument("--out", default=os.path.join(HERE, "results"))
+    ap.add_argument("--max-iter", type=int, default=8)
+    ap.add_argument("--starts", default="0,1,2", help="indices into STARTS for the synthetic recovery")
+    ap.add_argument("--budget", type=int, default=0, help="grid budget (default: the real fit's simulations)")
+    ap.add_argument("--lr0", type=float, default=0.5, help="adam learning rate of the first iteration (logit space)")
+    ap.add_argument("--lr-decay", type=float, default=0.9, help="learning rate factor per iteration")
+    ap.add_argument("--fitted", default="average", choices=("average", "last", "best"),
+                    help="fitted point: mean of the last half of the iterates, last iterate, or lowest estimated loss")
+    a = ap.parse_args(argv)
+    stages = {"study", "real", "synthetic", "grid"} if a.stage == "all" else set(a.stage.split(","))
+    os.makedirs(a.out, exist_ok=True)
+    clock = time.perf_counter()
+    seeds = tuple(int(s) for s in a.seeds.split(","))
+    prep = slump.prepare_columns(seeds=seeds, progress=False, **slump.CALIBRATION_SCALE)
+    prep_s = time.perf_counter() - clock
+    model = slump.SlumpEnsemble(prep)
+    target, sigma = targets(prep.sv)
+    scale = {"name": "calibration (reduced)", "overrides": slump.CALIBRATION_SCALE, **prep.describe(),
+             "preparation_wall_time_s": prep_s, "machine": "2-core CPU (shared)", "dtype": "float64",
+             "scaled": "tube 14->7 mm, fill 8->4 mm, grain diameters x2, E 70 GPa -> 70 MPa, lift 0.05 -> 0.1 m/s; "
+                       "H target 7.0 mm -> 7.0/8.0 x fill = 3.5 mm, angle target 21.3 +- 0.9 deg kept"}
+    print(f"[prepare] {prep.describe()['grains_per_seed']} grains, {prep.n_steps} lift steps, {prep_s:.0f} s",
+          file=sys.stderr)
+    if "study" in stages:
+        study(model, a.out)
+    if "real" in stages:
+        s = fit(model, target, sigma, PAPER, os.path.join(a.out, "summary.json"), a.max_iter,
+                {"scale": scale, "seeds": list(seeds), "stage": "real fit to the paper's target (reduced scale)",
+                 "paper_hand_calibration": {"fricr": 0.1, "fricd": 0.3, "ls_dyna_H_mm": 7.2, "ls_dyna_angle_deg": 23.1}},
+                lr0=a.lr0, decay=a.lr_decay, fitted=a.fitted)
+        print(json.dumps({k: s[k] for k in ("fitted", "achieved", "simulations", "wall_time_s")}), file=sys.stderr)
+    if "synthetic" in stages:
+        path = os.path.join(a.out, "synthetic_recovery.json")
+        res = json.load(open(path)) if os.path.exists(path) else {"truth": TRUTH, "runs": {}}
+        truth = np.array([TRUTH[k] for k in model.names])
+        y = model.evaluate(truth)
+        meas = dict(zip(target, y.mean(0).tolist()))
+        res.update({"truth": TRUTH, "measurements": meas, "measurement_members": y.tolist(), "sigma": sigma,
+                    "scale": scale, "seeds": list(seeds)})
+        for q in (int(i) for i in a.starts.split(",")):
+            s = fit(model, meas, sigma, STARTS[q], os.path.join(a.out, f"synthetic_start{q}.json"), a.max_iter,
+                    {"scale": scale, "seeds": list(seeds), "stage": f"synthetic recovery, start {q}", "truth": TRUTH},
+                    lr0=a.lr0, decay=a.lr_decay, fitted=a.fitted)
+            u = s.get("fitted_uncertainty") or {}
+            res["runs"][str(q)] = {"start": STARTS[q], "fitted": s["fitted"], "achieved": s["achieved"],
+                                   "simulations": s["simulations"], "loss_history": s["loss_history"],
+                                   "fitted_uncertainty": u, "wall_time_s": s["wall_time_s"],
+                                   "error": {k: s["fitted"][k] - TRUTH[k] for k in TRUTH},
+                                   "within_2sd": ({k: abs(s["fitted"][k] - TRUTH[k]) <= 2 * u["sd"][k] for k in TRUTH}
+                                                  if u else None)}
+            cal.write_json(path, res)
+    if "grid" in stages:
+        budget = a.budget
+        if not budget:
+            real = os.path.join(a.out, "summary.json")
+            budget = json.load(open(real))["simulations"] if os.path.exists(real) else 8 * 4 * len(seeds) + len(seeds)
+        g = cal.grid_search(model, target, sigma, BOUNDS, budget, out=os.path.join(a.out, "grid_baseline.json"),
+                            extra={"scale": scale, "seeds": list(seeds)}, log_axes=("fricr", "fricd"))
+        print(json.dumps({k: g[k] for k in ("fitted", "achieved", "achieved_loss", "simulations")}), file=sys.stderr)
+    print(f"[done] {time.perf_counter() - clock:.0f} s", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,367 @@
+"""Gradient-based calibration of `Params` against measured outputs (optax).
+
+Pure, scenario-independent pieces:
+
+- `BoxTransform`: physical bounds [lo, hi] per parameter through a logistic map, so an
+  unconstrained optax step can never leave them.
+- `jvp_run`: forward-mode derivatives of the outputs of a rollout with respect to any number of
+  `Params` directions, carried chunk by chunk (memory independent of the length; the neighbour
+  rebuild inside the rollout is traced, an overflow is detected from the status bits on the host
+  after every chunk and reported as `Overflow` so the caller can grow the capacity and re-run).
+- `weighted_loss`, `crn_fd_jacobian` (central finite differences of the ensemble mean with common
+  random numbers: the same prepared members at both parameter values), `jvp_jacobian` (ensemble
+  mean of single-trajectory forward-mode derivatives), `calibrate` (the optax loop, incremental
+  JSON output, progress) and `grid_search` (the baseline with a given simulation budget).
+
+A model is any object with `names` (tuple of parameter names), `n_members`, `evaluate(theta)`
+returning the per-member outputs as an array (members, outputs), and optionally
+`evaluate_jvp(theta)` returning (outputs (M, K), derivatives (M, K, P)). Every call of
+`evaluate` on M members counts M simulations.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import math
+import os
+import sys
+import time
+from typing import Any, Callable, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import simulate
+from .state import Status
+
+__all__ = ["BoxTransform", "Overflow", "zero_tangent", "params_tangent", "jvp_run", "weighted_loss",
+           "crn_fd_jacobian", "jvp_jacobian", "calibrate", "grid_search", "write_json"]
+
+
+# ------------------------------------------------------------------ bounds
+@dataclasses.dataclass(frozen=True)
+class BoxTransform:
+    """theta = lo + (hi - lo) sigmoid(u): every real u maps strictly inside (lo, hi)."""
+
+    names: tuple
+    lo: tuple
+    hi: tuple
+
+    @classmethod
+    def from_dict(cls, bounds: dict) -> "BoxTransform":
+        names = tuple(bounds)
+        for k, (a, b) in bounds.items():
+            if not (np.isfinite(a) and np.isfinite(b) and b > a):
+                raise ValueError(f"Bounds of {k!r} must be finite with hi > lo, got ({a}, {b})")
+        return cls(names, tuple(float(bounds[k][0]) for k in names), tuple(float(bounds[k][1]) for k in names))
+
+    def to_physical(self, u) -> np.ndarray:
+        u = np.asarray(u, float)
+        lo, hi = np.asarray(self.lo), np.asarray(self.hi)
+        return lo + (hi - lo) / (1.0 + np.exp(-u))
+
+    def to_unconstrained(self, theta) -> np.ndarray:
+        t = np.asarray(theta, float)
+        lo, hi = np.asarray(self.lo), np.asarray(self.hi)
+        if np.any(t <= lo) or np.any(t >= hi):
+            raise ValueError(f"Parameters {dict(zip(self.names, t.tolist()))} must lie strictly inside the bounds "
+                             f"{dict(zip(self.names, zip(self.lo, self.hi)))}")
+        q = (t - lo) / (hi - lo)
+        return np.log(q) - np.log1p(-q)
+
+    def jacobian(self, u) -> np.ndarray:
+        """d theta / d u (diagonal), shape (P,)."""
+        s = 1.0 / (1.0 + np.exp(-np.asarray(u, float)))
+        return (np.asarray(self.hi) - np.asarray(self.lo)) * s * (1.0 - s)
+
+    def as_dict(self, theta) -> dict:
+        return {k: float(v) for k, v in zip(self.names, np.asarray(theta, float))}
+
+
+# ------------------------------------------------------------------ forward mode through rollouts
+class Overflow(RuntimeError):
+    """The neighbour list overflowed during a differentiated rollout (grow the capacity, re-run)."""
+
+
+def _is_float(x) -> bool:
+    return jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating)
+
+
+def _split(tree):
+    leaves, treedef = jax.tree_util.tree_flatten(tree)
+    mask = tuple(_is_float(a) for a in leaves)
+    return [a for a, m in zip(leaves, mask) if m], [a for a, m in zip(leaves, mask) if not m], treedef, mask
+
+
+def _merge(fl, il, treedef, mask):
+    fl, il = list(fl), list(il)
+    return jax.tree_util.tree_unflatten(treedef, [fl.pop(0) if m else il.pop(0) for m in mask])
+
+
+def zero_tangent(tree):
+    """Zero tangents for the floating leaves of `tree` (a list, in flattening order)."""
+    return [jnp.zeros_like(a) for a in _split(tree)[0]]
+
+
+def params_tangent(params, direction: dict):
+    """A `Params` tangent: 1-hot (or weighted) in the named fields, zero elsewhere."""
+    z = jax.tree_util.tree_map(jnp.zeros_like, params)
+    return z.replace(**{k: float(v) for k, v in direction.items()})
+
+
+@functools.partial(jax.jit, static_argnames=("config", "treedef", "mask", "observe"))
+def _jvp_chunk(fl, il, tfl, params, tparams, config, treedef, mask, observe, k):
+    """k steps of `simulate.advance` with D tangents at once (leading axis of tfl/tparams)."""
+    def f(fl_, p_):
+        s = simulate.advance(_merge(fl_, il, treedef, mask), p_, config, k)
+        fo, io, _, _ = _split(s)
+        return fo, io
+
+    def one(tf, tp):
+        out, tout, aux = jax.jvp(lambda a, b: f(a, b), (fl, params), (tf, tp), has_aux=True)
+        return out, tout, aux
+
+    fo, tfo, io = jax.vmap(one, out_axes=(None, 0, None))(tfl, tparams)
+    state = _merge(fo, io, treedef, mask)
+
+    def obs(fl_):
+        return observe(_merge(fl_, io, treedef, mask))
+
+    y, dy = jax.vmap(lambda t: jax.jvp(obs, (fo,), (t,)), out_axes=(None, 0))(tfo)
+    return fo, io, tfo, y, dy, state.status
+
+
+def jvp_run(state, params, config, n_steps: int, directions: Sequence[dict], observe: Callable,
+            chunk: int | None = None):
+    """Outputs of a rollout and their forward-mode derivatives along `directions`.
+
+    Args:
+      state, params, config: as for `simulate.advance` (params with dt resolved).
+      n_steps: total steps; chunk: steps per jitted call (a horizon is recorded after each).
+      directions: list of D dicts {Params field: weight}, e.g. [{"fricr": 1}, {"fricd": 1}].
+      observe: jax function State -> (K,) outputs; must be hashable (a module-level function or
+        a `functools.partial` of one with hashable arguments), it is a static argument.
+
+    Returns:
+      list of (steps done, outputs (K,), derivatives (K, D)) after every chunk.
+
+    Raises:
+      Overflow if a chunk set the neighbour-overflow status bit (nothing is dropped silently).
+    """
+    chunk = chunk or n_steps
+    fl, il, treedef, mask = _split(state)
+    D = len(directions)
+    tfl = [jnp.zeros((D,) + a.shape, a.dtype) for a in fl]
+    tps = [params_tangent(params, d) for d in directions]
+    tparams = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *tps)
+    out, done = [], 0
+    while done < n_steps:
+        k = min(chunk, n_steps - done)
+        fl, il, tfl, y, dy, status = _jvp_chunk(fl, il, tfl, params, tparams, config, treedef, mask, observe,
+                                               jnp.asarray(k, jnp.int32))
+        bits = int(status)
+        if bits & Status.NEIGHBOR_OVERFLOW:
+            raise Overflow(f"neighbour overflow in a differentiated rollout near step {done + k}")
+        if bits & Status.NONFINITE:
+            raise simulate.SimulationError(f"non-finite state near step {done + k}: {Status.describe(bits)}")
+        done += k
+        out.append((done, np.asarray(y), np.asarray(dy).T))
+    return out
+
+
+# ------------------------------------------------------------------ objective and gradients
+def weighted_loss(y, target, sigma) -> float:
+    """sum_k ((y_k - target_k) / sigma_k)^2."""
+    y, t, s = (np.asarray(a, float) for a in (y, target, sigma))
+    return float(np.sum(((y - t) / s) ** 2))
+
+
+def _clip_step(theta, h, bounds: BoxTransform):
+    lo, hi = np.asarray(bounds.lo), np.asarray(bounds.hi)
+    return np.minimum(h, np.minimum(theta - lo, hi - theta) * 0.999)
+
+
+def crn_fd_jacobian(model, theta, steps, bounds: BoxTransform, relative: bool = True):
+    """Central finite differences of the ENSEMBLE MEAN outputs, common random numbers.
+
+    Every evaluation uses the same prepared members, so member noise that does not depend on the
+    parameter cancels in the difference. Step h_p = steps_p * theta_p (`relative`) or steps_p
+    [parameter units], clipped to stay inside the bounds. Returns (centre estimate (K,) = mean of
+    the 2P ensemble means, Jacobian (K, P), info {per-member outputs, steps, jacobian_se (K, P):
+    standard error of each column from the spread of the per-member differences}, simulations).
+    """
+    theta = np.asarray(theta, float)
+    h = np.asarray(steps, float) * (theta if relative else np.ones_like(theta))
+    h = _clip_step(theta, h, bounds)
+    cols, ses, means, per = [], [], [], {}
+    sims = 0
+    for p in range(theta.size):
+        e = np.zeros_like(theta)
+        e[p] = h[p]
+        yp = np.asarray(model.evaluate(theta + e))
+        ym = np.asarray(model.evaluate(theta - e))
+        sims += yp.shape[0] + ym.shape[0]
+        per[f"{bounds.names[p]}+"] = yp.tolist()
+        per[f"{bounds.names[p]}-"] = ym.tolist()
+        d = (yp - ym) / (2 * h[p])
+        cols.append(d.mean(0))
+        ses.append(d.std(0, ddof=1) / math.sqrt(d.shape[0]) if d.shape[0] > 1 else np.full(d.shape[1], np.nan))
+        means += [yp.mean(0), ym.mean(0)]
+    info = {"members": per, "steps": h.tolist(), "jacobian_se": np.stack(ses, axis=1).tolist()}
+    return np.mean(means, axis=0), np.stack(cols, axis=1), info, sims
+
+
+def jvp_jacobian(model, theta):
+    """Ensemble mean of single-trajectory forward-mode derivatives. Returns (mean (K,), J (K, P),
+    per-member outputs, simulations run)."""
+    y, dy = model.evaluate_jvp(np.asarray(theta, float))
+    y, dy = np.asarray(y), np.asarray(dy)
+    return y.mean(0), dy.mean(0), {"members": y.tolist(), "jacobians": dy.tolist()}, y.shape[0]
+
+
+def write_json(path: str, obj: Any) -> None:
+    """Write JSON atomically (a crash never leaves a half-written file)."""
+    d = os.path.dirname(os.path.abspath(path))
+    os.makedirs(d, exist_ok=True)
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(obj, f, indent=1, default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o))
+    os.replace(tmp, path)
+
+
+def calibrate(model, target: dict, sigma: dict, init: dict, bounds: dict, *, method: str = "crn_fd",
+              fd_steps: dict | None = None, fd_relative: bool = True, learning_rate=0.3, max_iter: int = 10, loss_tol: float = 0.5,
+              out: str | None = None, extra: dict | None = None, progress: bool = True, evaluate_final: bool = True,
+              optimizer=None, fitted: str = "average") -> dict:
+    """Fit the parameters `init` (names = model.names) to `target` with optax.
+
+    The optimiser works on u = logit((theta - lo) / (hi - lo)) (`BoxTransform`), so theta stays in
+    `bounds`. The gradient of L = sum ((mean_y - target) / sigma)^2 is 2 sum (mean_y - t)/sigma^2
+    J_k, with the Jacobian J of the ensemble-mean outputs from `method` ('crn_fd':
+    `crn_fd_jacobian` with `fd_steps`; 'jvp': `jvp_jacobian`), times d theta / d u.
+    Stops after `max_iter` gradient evaluations or when L < `loss_tol`. `fitted`: 'average' (the
+    mean, in u, of the last half of the iterates: Polyak-Ruppert averaging, robust to the noise of
+    the ensemble estimate), 'last', or 'best' (lowest estimated loss; biased low by the noise: the
+    winner's curse). The fitted point is evaluated once more ('achieved'). Writes the summary
+    (keys target, initial, fitted, achieved, loss_history, gradient_method, simulations, ...) to
+    `out` after every iteration. Returns it.
+    """
+    import optax
+
+    names = tuple(model.names)
+    bt = BoxTransform.from_dict({k: bounds[k] for k in names})
+    out_names = tuple(target)
+    t = np.array([target[k] for k in out_names])
+    s = np.array([sigma[k] for k in out_names])
+    theta0 = np.array([init[k] for k in names], float)
+    u = jnp.asarray(bt.to_unconstrained(theta0))
+    opt = optimizer or optax.adam(learning_rate)
+    opt_state = opt.init(u)
+    steps = np.array([(fd_steps or {}).get(k, 0.05) for k in names], float)
+    clock = time.perf_counter()
+    summary = {"target": dict(target), "sigma": dict(sigma), "initial": bt.as_dict(theta0), "fitted": None,
+               "achieved": None, "loss_history": [], "gradient_method": method, "simulations": 0,
+               "bounds": {k: [a, b] for k, a, b in zip(names, bt.lo, bt.hi)}, "iterations": [],
+               "fd_steps": dict(zip(names, steps.tolist())) if method == "crn_fd" else None,
+               "learning_rate": learning_rate if isinstance(learning_rate, float) else "schedule", "max_iter": max_iter, "loss_tol": loss_tol, **(extra or {})}
+    best = (math.inf, theta0)
+    for it in range(max_iter):
+        theta = bt.to_physical(np.asarray(u))
+        if method == "crn_fd":
+            ybar, J, per, sims = crn_fd_jacobian(model, theta, steps, bt, relative=fd_relative)
+        elif method == "jvp":
+            ybar, J, per, sims = jvp_jacobian(model, theta)
+        else:
+            raise ValueError(f"Unknown gradient method {method!r}; use 'crn_fd' or 'jvp'")
+        summary["simulations"] += sims
+        L = weighted_loss(ybar, t, s)
+        g_theta = 2.0 * ((ybar - t) / s**2) @ J
+        g_u = g_theta * bt.jacobian(np.asarray(u))
+        summary["loss_history"].append(L)
+        summary["iterations"].append({"iteration": it, "theta": bt.as_dict(theta), "outputs": dict(zip(out_names, ybar.tolist())),
+                                      "loss": L, "jacobian": J.tolist(), "grad_theta": g_theta.tolist(),
+                                      "jacobian_se": per.get("jacobian_se"), "fd_steps": per.get("steps"),
+                                      "members": per.get("members"),
+                                      "simulations_so_far": summary["simulations"],
+                                      "wall_time_s": time.perf_counter() - clock})
+        if L < best[0]:
+            best = (L, theta)
+        summary["wall_time_s"] = time.perf_counter() - clock
+        if out:
+            write_json(out, summary)
+        if progress:
+            sys.stderr.write(f"[calibrate] it {it}: {bt.as_dict(theta)} -> "
+                             f"{dict(zip(out_names, np.round(ybar, 3).tolist()))} loss {L:.3f}  "
+                             f"sims {summary['simulations']}  {summary['wall_time_s']:.0f} s\n")
+            sys.stderr.flush()
+        if L < loss_tol:
+            break
+        updates, opt_state = opt.update(jnp.asarray(g_u), opt_state, u)
+        u = optax.apply_updates(u, updates)
+    us = [bt.to_unconstrained(np.array([it["theta"][k] for k in names])) for it in summary["iterations"]]
+    rules = {"average": "mean (logit space) of the last half of the iterates", "last": "last iterate",
+             "best": "lowest estimated loss"}
+    if fitted not in rules:
+        raise ValueError(f"Field 'fitted' = {fitted!r} must be one of {sorted(rules)}")
+    if fitted == "best":
+        theta_fit = best[1]
+    elif fitted == "last":
+        theta_fit = bt.to_physical(us[-1])
+    else:
+        theta_fit = bt.to_physical(np.mean(us[len(us) // 2:], axis=0))
+    summary["fitted_rule"] = rules[fitted]
+    fitted = theta_fit
+    summary["fitted"] = bt.as_dict(fitted)
+    if evaluate_final:
+        y = np.asarray(model.evaluate(fitted))
+        summary["simulations"] += y.shape[0]
+        summary["achieved"] = dict(zip(out_names, y.mean(0).tolist()))
+        summary["achieved_member_sd"] = dict(zip(out_names, y.std(0, ddof=1).tolist() if y.shape[0] > 1 else [0.0] * len(out_names)))
+        summary["achieved_loss"] = weighted_loss(y.mean(0), t, s)
+        summary["achieved_members"] = y.tolist()
+    summary["wall_time_s"] = time.perf_counter() - clock
+    if out:
+        write_json(out, summary)
+    return summary
+
+
+def grid_search(model, target: dict, sigma: dict, bounds: dict, budget: int, *, out: str | None = None,
+                extra: dict | None = None, progress: bool = True, log_axes: Sequence[str] = ()) -> dict:
+    """Baseline: a regular grid over the box with at most `budget` simulations (members included).
+
+    Points per axis n = floor((budget / members)^(1/P)); axes named in `log_axes` are spaced
+    geometrically. Returns the summary with the best grid point ('fitted') and its outputs.
+    """
+    names = tuple(model.names)
+    bt = BoxTransform.from_dict({k: bounds[k] for k in names})
+    t = np.array([target[k] for k in target])
+    s = np.array([sigma[k] for k in target])
+    M = model.n_members
+    n = max(1, int(math.floor((budget / M) ** (1.0 / len(names)) + 1e-9)))
+    axes = []
+    for k, a, b in zip(names, bt.lo, bt.hi):
+        axes.append(np.geomspace(a, b, n + 2)[1:-1] if k in log_axes else np.linspace(a, b, n + 2)[1:-1])
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, len(names))
+    clock = time.perf_counter()
+    summary = {"target": dict(target), "sigma": dict(sigma), "method": f"grid {n}^{len(names)}", "points": [],
+               "simulations": 0, "budget": budget, **(extra or {})}
+    best = (math.inf, None, None)
+    for q, th in enumerate(grid):
+        y = np.asarray(model.evaluate(th))
+        summary["simulations"] += y.shape[0]
+        L = weighted_loss(y.mean(0), t, s)
+        summary["points"].append({"theta": bt.as_dict(th), "outputs": dict(zip(target, y.mean(0).tolist())), "loss": L})
+        if L < best[0]:
+            best = (L, th, y.mean(0))
+        summary["fitted"] = bt.as_dict(best[1])
+        summary["achieved"] = dict(zip(target, best[2].tolist()))
+        summary["achieved_loss"] = best[0]
+        summary["wall_time_s"] = time.perf_counter() - clock
+        if out:
+            write_json(out, summary)
+        if progress:
+            sys.stderr.write(f"[grid] {q + 1}/{len(grid)} {bt.as_dict(th)} loss {L:.3f} (best {best[0]:.3f})\n")
+    return summary

@@ -1,0 +1,133 @@
+"""Calibration machinery: forward-mode derivatives of the lift outputs vs central FD (float64),
+no recompilation across calibration iterations, the bounds transform, recovery of known
+parameters by the optax loop (on a model with a known answer; the slump's own synthetic recovery
+is in calibration/results, see calibration/README.md)."""
+
+import functools
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxdem
+from jaxdem import calibrate as cal
+from jaxdem import simulate
+
+# A tiny column: 3 mm tube, 2 mm fill, double-size grains, soft grains, fast lift.
+TINY = dict(tube_diameter=3.0e-3, fill_height=2.0e-3, size_scale=2.0, youngs_modulus=70e6, lift_speed=0.3,
+            prep_time=0.006, relax_time=0.001)
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    jaxdem.enable_float64()
+    from jaxdem.scenarios import slump
+
+    prep = slump.prepare_columns(seeds=(0,), settle_s=0.004, **TINY)
+    return prep
+
+
+def _observe_with_mean_height(state, sv):
+    from jaxdem.scenarios import slump
+
+    zbar = jnp.sum(jnp.where(state.active, state.position[:, 2], 0.0)) / jnp.sum(state.active)
+    vx = jnp.sum(jnp.where(state.active, jnp.abs(state.velocity[:, 2]), 0.0))
+    return jnp.concatenate([slump.measure_soft(state, sv), jnp.stack([zbar * 1e3, vx])])
+
+
+@pytest.mark.parametrize("name,value", [("fricr", 0.2), ("fricd", 0.4)])
+def test_forward_derivative_of_lift_outputs_matches_central_fd(tiny, name, value):
+    from jaxdem.scenarios import slump
+
+    obs = functools.partial(_observe_with_mean_height, sv=slump._Frozen(tiny.sv))
+    p = tiny.params.replace(fricr=0.2, fricd=0.4)
+    n = 900  # short horizon (5 ms): the tube has risen 1.5 mm, the grains are flowing out under it
+    st = tiny.member(0)
+    hist = cal.jvp_run(st, p, tiny.config, n, [{name: 1.0}], obs, chunk=450)
+    y, dy = hist[-1][1], hist[-1][2][:, 0]
+
+    def f(v):
+        s = simulate.advance(st, p.replace(**{name: v}), tiny.config, jnp.asarray(n, jnp.int32))
+        return np.asarray(obs(s))
+
+    h = 1e-6
+    fd = (f(value + h) - f(value - h)) / (2 * h)
+    np.testing.assert_allclose(y, f(value), rtol=1e-6)
+    assert abs(dy[3]) > 1e-4 and abs(dy[2]) > 1e-5  # the motion does depend on the parameter
+    np.testing.assert_allclose(dy, fd, rtol=2e-3, atol=1e-7 * np.abs(fd).max())
+    # The chunked run (two chunks) reports both horizons.
+    assert [q[0] for q in hist] == [450, 900]
+
+
+def test_box_transform_keeps_parameters_in_bounds():
+    bt = cal.BoxTransform.from_dict({"fricr": (0.005, 1.0), "fricd": (0.01, 1.5)})
+    rng = np.random.default_rng(0)
+    u = rng.uniform(-30, 30, size=(1000, 2))
+    th = np.array([bt.to_physical(x) for x in u])
+    assert np.all(th > np.array(bt.lo)) and np.all(th < np.array(bt.hi))
+    th0 = np.array([0.1, 0.3])
+    np.testing.assert_allclose(bt.to_physical(bt.to_unconstrained(th0)), th0, rtol=1e-12)
+    u0 = bt.to_unconstrained(th0)
+    e = 1e-6
+    fd = (bt.to_physical(u0 + e) - bt.to_physical(u0 - e)) / (2 * e)
+    np.testing.assert_allclose(bt.jacobian(u0), fd, rtol=1e-6)
+    with pytest.raises(ValueError):
+        bt.to_unconstrained([1.2, 0.3])
+    with pytest.raises(ValueError):
+        cal.BoxTransform.from_dict({"fricr": (1.0, 0.5)})
+
+
+class _Quadratic:
+    """A model with a known answer: outputs = A theta + b for every member (plus member noise)."""
+
+    names = ("fricr", "fricd")
+    n_members = 3
+
+    def __init__(self):
+        self.A = np.array([[2.0, 0.5], [-10.0, 30.0]])
+        self.b = np.array([1.0, 10.0])
+        self.noise = np.array([[0.01, -0.2], [-0.02, 0.1], [0.01, 0.1]])
+
+    def evaluate(self, theta):
+        return (self.A @ np.asarray(theta) + self.b)[None] + self.noise
+
+
+def test_optax_loop_recovers_a_linear_model_and_counts_simulations(tmp_path):
+    import optax
+
+    m = _Quadratic()
+    truth = np.array([0.3, 0.6])
+    y = m.A @ truth + m.b + m.noise.mean(0)
+    target = {"H_mm": y[0], "angle_deg": y[1]}
+    s = cal.calibrate(m, target, {"H_mm": 0.1, "angle_deg": 0.9}, {"fricr": 0.1, "fricd": 0.3},
+                      {"fricr": (0.005, 1.0), "fricd": (0.01, 1.5)}, fd_steps={"fricr": 0.25, "fricd": 0.25},
+                      optimizer=optax.adam(optax.exponential_decay(0.2, 1, 0.97)), max_iter=150, loss_tol=1e-6, out=str(tmp_path / "s.json"), progress=False)
+    for k in ("target", "initial", "fitted", "achieved", "loss_history", "gradient_method", "simulations"):
+        assert k in s
+    assert s["fitted"]["fricr"] == pytest.approx(0.3, abs=2e-3)
+    assert s["fitted"]["fricd"] == pytest.approx(0.6, abs=2e-3)
+    # 4 evaluations of 3 members per iteration, plus the final one.
+    assert s["simulations"] == 12 * len(s["loss_history"]) + 3
+    assert s["loss_history"][-1] < s["loss_history"][0]
+    import json
+
+    assert json.load(open(tmp_path / "s.json"))["fitted"] == s["fitted"]
+
+
+def test_no_recompilation_across_calibration_iterations(tiny, tmp_path):
+    from jaxdem.scenarios import slump
+
+    model = slump.SlumpEnsemble(tiny)
+    bounds = {"fricr": (0.005, 1.0), "fricd": (0.01, 1.5)}
+    tgt, sig = {"H_mm": 1.5, "angle_deg": 20.0}, {"H_mm": 0.1, "angle_deg": 0.9}
+    cal.calibrate(model, tgt, sig, {"fricr": 0.1, "fricd": 0.3}, bounds, max_iter=1, progress=False,
+                  evaluate_final=False)
+    n0 = simulate.advance._cache_size()
+    s = cal.calibrate(model, tgt, sig, {"fricr": 0.4, "fricd": 0.8}, bounds, max_iter=2, progress=False,
+                      out=str(tmp_path / "s.json"))
+    assert simulate.advance._cache_size() == n0
+    assert len(s["loss_history"]) == 2 and s["simulations"] == 2 * 4 + 1
+    lo = np.array([b[0] for b in bounds.values()])
+    hi = np.array([b[1] for b in bounds.values()])
+    th = np.array([[it["theta"][k] for k in bounds] for it in s["iterations"]])
+    assert np.all(th > lo) and np.all(th < hi)
