@@ -87,7 +87,7 @@ def _prep_cache_path(sv, params, dtype, seed):
     import json
 
     key = {k: sv[k] for k in _PREP_KEYS}
-    key.update(seed=seed, dtype=dtype, version=1,
+    key.update(seed=seed, dtype=dtype, version=2,
                params={k: v for k, v in params.to_dict().items() if k in ("density", "youngs_modulus", "poisson_ratio",
                                                                         "NDAMP", "TDAMP", "NORMK", "SHEARK", "TSSFAC")})
     h = hashlib.sha1(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
@@ -159,6 +159,13 @@ def _prepare_specimen(sv, params, dtype, seed, progress):
     state = piston(state, 0.0, at=z_stop)
     state, config, i2 = run(state, p, config, int(math.ceil(sv["prep_relax_time"] / dt)), chunk=2000,
                             progress=progress, label="shpb: relax")
+    # The real stiffness from here on: overlaps left by the soft compaction (35 % of a radius
+    # measured at full scale) are pushed out while the piston still holds the specimen, instead
+    # of kicking the bars at the start of the test.
+    p = resolve_params(p.replace(NORMK=float(params.NORMK), dt=float("nan")), r)
+    dt = float(p.dt)
+    state, config, i2b = run(state, p, config, int(math.ceil(sv["prep_relax_time"] / dt)), chunk=2000,
+                             progress=progress, label="shpb: relax (real stiffness)")
     # 2. Back off slowly until the axial stress is below `prep_stress`, so the bars are not kicked
     #    when they replace the walls; the specimen length is where the piston then is.
     i3 = {"steps": 0, "wall_time_s": 0.0}
@@ -175,8 +182,8 @@ def _prepare_specimen(sv, params, dtype, seed, progress):
             "packing_fraction": solid / (math.pi * R * R * L_actual),
             "porosity": 1.0 - solid / (math.pi * R * R * L_actual),
             "coordination_number_measured": measure.coordination_number(xs, rs, state.pairs.i, state.pairs.j),
-            "prep_steps": i1["steps"] + i2["steps"] + i3["steps"],
-            "prep_wall_time_s": i1["wall_time_s"] + i2["wall_time_s"] + i3["wall_time_s"],
+            "prep_steps": i1["steps"] + i2["steps"] + i2b["steps"] + i3["steps"],
+            "prep_wall_time_s": i1["wall_time_s"] + i2["wall_time_s"] + i2b["wall_time_s"] + i3["wall_time_s"],
             "max_overlap_ratio_after_prep": _max_overlap(state),
             "axial_stress_after_prep_Pa": stress(state)}
     # Grains start the test at rest (what is left of the relaxation is below prep_stress).
