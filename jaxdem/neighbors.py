@@ -176,7 +176,7 @@ def _wall_rows(position, radius, active, walls, spec: NeighborSpec):
     if T > dense_T:
         tri_rows, overflow = _triangle_rows_grid(position, radius, active, walls, spec)
         rows.append(jnp.where(tri_rows < T, tri_rows + P + C, W))
-    return jnp.sort(jnp.concatenate(rows, axis=1), axis=1), overflow
+    return jnp.sort(jnp.concatenate(rows, axis=1).astype(jnp.int32), axis=1), overflow
 
 
 def triangle_grid(walls, spec: NeighborSpec, margin: float = 1.25):
