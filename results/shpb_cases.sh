@@ -6,4 +6,4 @@ set -x
 jaxdem run shpb --scale $scale --out runs/shpb_$scale/dry_fricr0.1 --set fricr=0.1
 jaxdem run shpb --scale $scale --out runs/shpb_$scale/dry_fricr0.3 --set fricr=0.3
 jaxdem run shpb --scale $scale --out runs/shpb_$scale/dry_fricr0.01 --set fricr=0.01
-jaxdem run shpb --scale $scale --out runs/shpb_$scale/wet_S0.2_fricr0.1 --set fricr=0.1 --set saturation=0.2
+jaxdem run shpb --scale $scale --out runs/shpb_$scale/wet_S0.2_fricr0.1 --set fricr=0.1 --set saturation=0.2 --set coordination=5.5

@@ -349,7 +349,9 @@ def setup(scale: str = "small", seed: int = 0, dtype: str = "float32", progress:
     if wet:
         vol = vol_from_saturation(sv["saturation"], prep["porosity"], nc, float(rs.mean()), math.pi * R * R * L, len(rs))
         if not 0 < vol <= 1:
-            raise ValueError(f"Saturation {sv['saturation']} gives VOL = {vol:.3g}, outside (0, 1] (eq. 13)")
+            raise ValueError(f"Saturation {sv['saturation']} gives VOL = {vol:.3g}, outside (0, 1] (eq. 13), with the "
+                             f"coordination number nc = {nc:.3g} measured on this specimen; set 'coordination' "
+                             f"(the paper's worked example uses 5.5)")
         params = base.replace(VOL=vol)
     walls = make_walls(triangles=mesh.nodes[tri], triangle_surface=surf_id)
     m = 2.0 * R  # room for grains pushing the soft sleeve outwards
