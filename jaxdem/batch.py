@@ -15,7 +15,7 @@ import numpy as np
 
 from .simulate import advance_batched, host_loop, rebuild_state
 
-__all__ = ["stack", "member", "shard", "grow_batched", "run_batched"]
+__all__ = ["stack", "member", "shard", "grow_batched", "harmonise", "run_batched"]
 
 
 def stack(trees):
@@ -48,25 +48,31 @@ def grow_batched(states, config, factor: float = 1.6):
     Members must share static shapes, so one jax-md candidate list (allocated for the member
     with the most candidates) serves as the template that every member is rebuilt into.
     """
-    from .neighbors import allocate
+    out, config = harmonise([member(states, k) for k in range(states.position.shape[0])], config, factor, factor)
+    return stack(out), config
 
-    from .neighbors import grown
 
-    spec = grown(config.neighbors, factor)
-    B = states.position.shape[0]
-    members = [member(states, k) for k in range(B)]
+def harmonise(members, config, factor: float = 1.6, growth: float = 1.6):
+    """A list of states rebuilt into one shared neighbour spec and one jax-md template (host).
+
+    The spec is `config`'s grown by `growth`, then every capacity is the largest any member
+    needs (x `factor`); lists are rebuilt and histories carried. Used to regrow a batch and to
+    bring independently prepared specimens (calibration seeds) to one compiled shape.
+    """
+    from .neighbors import allocate, grown
+
+    spec = grown(config.neighbors, growth)
     built = [allocate(m.position, m.radius, m.active, spec, walls=m.walls, capacity_factor=factor) for m in members]
-    spec = dataclasses.replace(spec, pair_capacity=max(b[1].pair_capacity for b in built),
-                               wall_capacity=max(b[1].wall_capacity for b in built),
-                               candidate_capacity=max(b[1].candidate_capacity for b in built),
-                               cell_extra_capacity=max(b[1].cell_extra_capacity for b in built))
+    spec = dataclasses.replace(spec, **{k: max(getattr(b[1], k) for b in built) for k in (
+        "pair_capacity", "wall_capacity", "candidate_capacity", "cell_extra_capacity", "tri_cell_capacity",
+        "tri_row_capacity")})
     template = max((b[0].candidates for b in built), key=lambda c: c.idx.shape[1])
     config = dataclasses.replace(config, neighbors=spec)
     out = [_rebuild(m.replace(pairs=dataclasses.replace(m.pairs, candidates=template, overflow=jnp.asarray(False))),
                     config) for m in members]
     if any(bool(o.pairs.overflow) for o in out):
-        return grow_batched(stack(out), config, factor)
-    return stack(out), config
+        return harmonise(out, config, max(factor, 1.5), growth)
+    return out, config
 
 
 def run_batched(states, params, config, n_steps: int, *, chunk: int = 1000, on_chunk=None, progress: bool = True,

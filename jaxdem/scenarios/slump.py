@@ -267,24 +267,10 @@ def _pad_state(state: State, n_pad: int, walls, kw) -> State:
 
 
 def _harmonise(states, config, factor: float):
-    """Members rebuilt into one shared spec (largest capacities x `factor`) and one jax-md
-    candidate-list template, histories carried (as `batch.grow_batched`, for a list of states)."""
-    from ..batch import _rebuild
-    from ..neighbors import allocate, grown
+    """Members rebuilt into one shared spec (largest capacities x `factor`), see `batch.harmonise`."""
+    from ..batch import harmonise
 
-    spec = grown(config.neighbors, 1.0)
-    built = [allocate(m.position, m.radius, m.active, spec, walls=m.walls, capacity_factor=factor) for m in states]
-    spec = dataclasses.replace(spec, pair_capacity=max(b[1].pair_capacity for b in built),
-                               wall_capacity=max(b[1].wall_capacity for b in built),
-                               candidate_capacity=max(b[1].candidate_capacity for b in built),
-                               cell_extra_capacity=max(b[1].cell_extra_capacity for b in built))
-    template = max((b[0].candidates for b in built), key=lambda c: c.idx.shape[1])
-    config = dataclasses.replace(config, neighbors=spec)
-    out = [_rebuild(m.replace(pairs=dataclasses.replace(m.pairs, candidates=template, overflow=jnp.asarray(False))),
-                    config) for m in states]
-    if any(bool(o.pairs.overflow) for o in out):
-        return _harmonise(out, config, 1.5)
-    return out, config
+    return harmonise(states, config, factor, 1.0)
 
 
 def prepare_columns(seeds=(0, 1, 2, 3), scale: str = "small", dtype: str = "float64", progress: bool = False,
