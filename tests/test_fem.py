@@ -349,76 +349,68 @@ def _face_normals(mesh, name):
 
 def test_cylinder_mesh_at_paper_size():
     with jax.enable_x64(True):
-        _cylinder_mesh_at_paper_size()
-
-
-def _cylinder_mesh_at_paper_size():
-    r, L = 0.0095, 1.0
-    mesh = fem.cylinder_mesh_with_elements(r, L, 13447, origin=(0.0, 0.0, -0.5))
-    assert abs(mesh.n_elements - 13447) / 13447 < 0.005
-    vol = _check_closed_outward(mesh)
-    assert vol == pytest.approx(math.pi * r * r * L, rel=0.01)
-    n0, c0 = _face_normals(mesh, "end0")
-    n1, _ = _face_normals(mesh, "end1")
-    ns, cs = _face_normals(mesh, "side")
-    np.testing.assert_allclose(n0, np.broadcast_to([0, 0, -1], n0.shape), atol=1e-12)
-    np.testing.assert_allclose(n1, np.broadcast_to([0, 0, 1], n1.shape), atol=1e-12)
-    assert np.all(np.abs(c0[:, 2] + 0.5) < 1e-12)
-    radial = cs[:, :2] / np.linalg.norm(cs[:, :2], axis=1, keepdims=True)
-    assert np.all(np.sum(ns[:, :2] * radial, axis=1) > 0.99)
-    # Node sets are the nodes of the face sets; the side nodes lie on the circle.
-    side = mesh.nodes[mesh.node_sets["side"]]
-    np.testing.assert_allclose(np.linalg.norm(side[:, :2], axis=1), r, rtol=1e-12)
-    assert np.all(np.abs(mesh.nodes[mesh.node_sets["end1"], 2] - 0.5) < 1e-12)
-    # The end face of the bar loaded by a pressure: total force p * (polygon area) along +z.
-    area = vol / L
-    f = fem.face_nodal_forces(mesh, mesh.face_sets["end0"], 2.0)
-    np.testing.assert_allclose(np.asarray(f.sum(axis=0)), [0, 0, 2.0 * area], rtol=1e-5, atol=1e-9)
+        r, L = 0.0095, 1.0
+        mesh = fem.cylinder_mesh_with_elements(r, L, 13447, origin=(0.0, 0.0, -0.5))
+        assert abs(mesh.n_elements - 13447) / 13447 < 0.005
+        vol = _check_closed_outward(mesh)
+        assert vol == pytest.approx(math.pi * r * r * L, rel=0.01)
+        n0, c0 = _face_normals(mesh, "end0")
+        n1, _ = _face_normals(mesh, "end1")
+        ns, cs = _face_normals(mesh, "side")
+        np.testing.assert_allclose(n0, np.broadcast_to([0, 0, -1], n0.shape), atol=1e-12)
+        np.testing.assert_allclose(n1, np.broadcast_to([0, 0, 1], n1.shape), atol=1e-12)
+        assert np.all(np.abs(c0[:, 2] + 0.5) < 1e-12)
+        radial = cs[:, :2] / np.linalg.norm(cs[:, :2], axis=1, keepdims=True)
+        assert np.all(np.sum(ns[:, :2] * radial, axis=1) > 0.99)
+        # Node sets are the nodes of the face sets; the side nodes lie on the circle.
+        side = mesh.nodes[mesh.node_sets["side"]]
+        np.testing.assert_allclose(np.linalg.norm(side[:, :2], axis=1), r, rtol=1e-12)
+        assert np.all(np.abs(mesh.nodes[mesh.node_sets["end1"], 2] - 0.5) < 1e-12)
+        # The end face of the bar loaded by a pressure: total force p * (polygon area) along +z.
+        area = vol / L
+        f = fem.face_nodal_forces(mesh, mesh.face_sets["end0"], 2.0)
+        np.testing.assert_allclose(np.asarray(f.sum(axis=0)), [0, 0, 2.0 * area], rtol=1e-5, atol=1e-9)
 
 
 def test_tube_box_and_merge():
     with jax.enable_x64(True):
-        _tube_box_and_merge()
+        ri, ro, L = 0.0095, 0.0115, 0.05
+        tube = fem.tube_mesh(ri, ro, L, 2, 96, 240)
+        assert tube.n_elements == 46080
+        vol = _check_closed_outward(tube)
+        assert vol == pytest.approx(math.pi * (ro**2 - ri**2) * L, rel=0.01)
+        ni, ci = _face_normals(tube, "inner")
+        no, co = _face_normals(tube, "outer")
+        rad = lambda c: c[:, :2] / np.linalg.norm(c[:, :2], axis=1, keepdims=True)
+        assert np.all(np.sum(ni[:, :2] * rad(ci), axis=1) < -0.99)  # inner surface faces the axis
+        assert np.all(np.sum(no[:, :2] * rad(co), axis=1) > 0.99)
+        np.testing.assert_allclose(np.linalg.norm(tube.nodes[tube.node_sets["inner"], :2], axis=1), ri, rtol=1e-12)
+
+        box = fem.box_mesh((0.01, 0.02, 0.03), (2, 3, 4), origin=(1.0, 2.0, 3.0), material=1)
+        assert box.n_elements == 24 and box.n_nodes == 60
+        assert _check_closed_outward(box) == pytest.approx(6e-6, rel=1e-12)
+        for ax, name in enumerate("xyz"):
+            for side, sgn in (("min", -1), ("max", 1)):
+                n, _ = _face_normals(box, name + side)
+                np.testing.assert_allclose(n, np.broadcast_to(sgn * np.eye(3)[ax], n.shape), atol=1e-12)
+
+        bar = fem.cylinder_mesh(0.0095, 0.02, 2, 1, 3)
+        merged = fem.merge_meshes({"bar": bar, "box": box})
+        assert merged.n_nodes == bar.n_nodes + box.n_nodes
+        assert merged.n_elements == bar.n_elements + box.n_elements
+        np.testing.assert_array_equal(merged.face_sets["box/xmin"], box.face_sets["xmin"] + bar.n_nodes)
+        np.testing.assert_array_equal(merged.node_sets["bar/end0"], bar.node_sets["end0"])
+        np.testing.assert_array_equal(merged.element_material, np.r_[np.zeros(bar.n_elements), np.ones(24)])
+        np.testing.assert_array_equal(merged.element_sets["box"], bar.n_elements + np.arange(24))
+        assert merged.boundary_faces().shape[0] == bar.boundary_faces().shape[0] + box.boundary_faces().shape[0]
+        model = fem.make_model(merged)
+        mat = fem.named_material("steel", "polyolefin")
+        m = np.asarray(fem.nodal_mass(model, mat), float)
+        assert m.sum() == pytest.approx(7800 * bar.volumes().sum() + 1200 * 6e-6, rel=1e-5)
 
 
-def _tube_box_and_merge():
-    ri, ro, L = 0.0095, 0.0115, 0.05
-    tube = fem.tube_mesh(ri, ro, L, 2, 96, 240)
-    assert tube.n_elements == 46080
-    vol = _check_closed_outward(tube)
-    assert vol == pytest.approx(math.pi * (ro**2 - ri**2) * L, rel=0.01)
-    ni, ci = _face_normals(tube, "inner")
-    no, co = _face_normals(tube, "outer")
-    rad = lambda c: c[:, :2] / np.linalg.norm(c[:, :2], axis=1, keepdims=True)
-    assert np.all(np.sum(ni[:, :2] * rad(ci), axis=1) < -0.99)  # inner surface faces the axis
-    assert np.all(np.sum(no[:, :2] * rad(co), axis=1) > 0.99)
-    np.testing.assert_allclose(np.linalg.norm(tube.nodes[tube.node_sets["inner"], :2], axis=1), ri, rtol=1e-12)
-
-    box = fem.box_mesh((0.01, 0.02, 0.03), (2, 3, 4), origin=(1.0, 2.0, 3.0), material=1)
-    assert box.n_elements == 24 and box.n_nodes == 60
-    assert _check_closed_outward(box) == pytest.approx(6e-6, rel=1e-12)
-    for ax, name in enumerate("xyz"):
-        for side, sgn in (("min", -1), ("max", 1)):
-            n, _ = _face_normals(box, name + side)
-            np.testing.assert_allclose(n, np.broadcast_to(sgn * np.eye(3)[ax], n.shape), atol=1e-12)
-
-    bar = fem.cylinder_mesh(0.0095, 0.02, 2, 1, 3)
-    merged = fem.merge_meshes({"bar": bar, "box": box})
-    assert merged.n_nodes == bar.n_nodes + box.n_nodes
-    assert merged.n_elements == bar.n_elements + box.n_elements
-    np.testing.assert_array_equal(merged.face_sets["box/xmin"], box.face_sets["xmin"] + bar.n_nodes)
-    np.testing.assert_array_equal(merged.node_sets["bar/end0"], bar.node_sets["end0"])
-    np.testing.assert_array_equal(merged.element_material, np.r_[np.zeros(bar.n_elements), np.ones(24)])
-    np.testing.assert_array_equal(merged.element_sets["box"], bar.n_elements + np.arange(24))
-    assert merged.boundary_faces().shape[0] == bar.boundary_faces().shape[0] + box.boundary_faces().shape[0]
-    model = fem.make_model(merged)
-    mat = fem.named_material("steel", "polyolefin")
-    m = np.asarray(fem.nodal_mass(model, mat), float)
-    assert m.sum() == pytest.approx(7800 * bar.volumes().sum() + 1200 * 6e-6, rel=1e-5)
-
-
-# ----------------------------------------------------------------------------------------------
-# 7. Validation, recompilation, derivatives
+    # ----------------------------------------------------------------------------------------------
+    # 7. Validation, recompilation, derivatives
 
 
 def test_validation_errors_name_the_field():

@@ -262,8 +262,6 @@ class Probes:
 
 
 def _probe(cs, coupling, probes: Probes, n_surfaces: int):
-    from .. import fem
-
     u = cs.fem.displacement
 
     def gauge(elems, w):
@@ -273,7 +271,6 @@ def _probe(cs, coupling, probes: Probes, n_surfaces: int):
 
     P, C, _ = cs.dem.walls.counts
     sf = jax.ops.segment_sum(cs.dem.wall_force[P + C:], probes.tri_surface, n_surfaces)
-    del fem
     return jnp.stack([gauge(probes.gauge_i_elems, probes.gauge_i_w), gauge(probes.gauge_t_elems, probes.gauge_t_w),
                       -sf[0, 2], sf[1, 2], jnp.mean(u[probes.front_nodes, 2]), jnp.mean(u[probes.back_nodes, 2])])
 
