@@ -36,7 +36,8 @@ def test_batched_sweep_matches_single_runs(tmp_path):
 
 
 @pytest.mark.parametrize("kw,field", [(dict(saturations=[1.2]), "saturation"), (dict(contact_angles_deg=[95.0]), "contact_angle"),
-                                      (dict(heights_cm=[-1.0]), "drop_height_cm")])
+                                      (dict(heights_cm=[-1.0]), "drop_height_cm"), (dict(cases=[]), "cases"),
+                                      (dict(cases=[(0.1, 40.0)]), "cases"), (dict(cases=[(0.1, 95.0, 25.0)]), "contact_angle")])
 def test_bad_sweep_inputs(tmp_path, kw, field):
     with pytest.raises(ValueError, match=field):
         drop.sweep(str(tmp_path), progress=False, **{**TINY, "prep_time": 0.0}, **kw)
@@ -57,13 +58,14 @@ def test_sweep_sharded_over_two_host_devices(tmp_path):
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
     code = ("import jax, json; assert len(jax.devices()) == 2\n"
             "from jaxdem.scenarios import drop\n"
-            f"rows = drop.sweep({str(tmp_path)!r}, [0.02, 0.05], [40.0], [25.0], progress=False, n_particles=60, "
+            f"rows = drop.sweep({str(tmp_path)!r}, cases=[(0.02, 40, 25), (0.05, 10, 75)], progress=False, n_particles=60, "
             "prep_time=0.002, max_time=0.0005, output_interval=0.0005, coordination=5.5)\n"
-            "print(json.dumps([r['pile_height_mm'] for r in rows]))")
+            "print(json.dumps([r['folder'] for r in rows]))")
     r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                        cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     assert r.returncode == 0, r.stderr[-2000:]
-    assert len(json.loads(r.stdout.strip().splitlines()[-1])) == 2
+    # Explicit cases (paper Table 5's one-parameter sweeps), in the order given, not their product.
+    assert json.loads(r.stdout.strip().splitlines()[-1]) == ["S0.02_theta40_h25", "S0.05_theta10_h75"]
 
 
 def test_cli_sweep(tmp_path):

@@ -61,6 +61,18 @@ def test_block_slides_above_static_angle_with_dynamic_friction():
     assert a == pytest.approx(expected, rel=0.01), (a, expected)
 
 
+def test_dynamic_friction_above_static_sticks_up_to_the_dynamic_limit():
+    # fricd > frics (where the slump fits went): Coulomb needs static >= dynamic, so the contact
+    # holds up to max(frics, fricd) (tan 22 deg = 0.40 < 0.5) and slides at fricd above it. Before,
+    # slip at frics = 0.2 rescaled the force *up* to 0.5 FN and the block chattered.
+    v1, v2, a, _ = _on_incline(22.0, 4000, False, frics=0.2, fricd=0.5)
+    assert abs(v2) < 1e-5 and abs(a) < 0.02, (v1, v2, a)
+    beta = 35.0
+    v1, v2, a, _ = _on_incline(beta, 6000, False, frics=0.2, fricd=0.5)
+    b = math.radians(beta)
+    assert a == pytest.approx(9.81 * (math.sin(b) - 0.5 * math.cos(b)), rel=0.01)
+
+
 def test_sphere_with_rolling_resistance_holds_below_atan_fricr():
     # fricr = 0.1 -> hold angle atan(0.1) = 5.71 deg; high sliding friction so it cannot slip.
     v1, v2, a, s = _on_incline(4.0, 8000, True, fricr=0.1, frics=0.9, fricd=0.9)

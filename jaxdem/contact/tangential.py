@@ -45,9 +45,13 @@ def tangential_force(spring, v_t, normal, fn, kt, meff, tdamp, mu_static, mu_dyn
       fn: Clipped normal force FN [N] (the Coulomb limit uses it, eq. (9)).
       kt: Tangential stiffness Kt = SHEARK Kn [N/m], eq. (6).
       meff: Effective mass [kg]; tdamp: TDAMP [-] (Dt = 2 TDAMP sqrt(m* Kt), eq. (8)).
-      mu_static, mu_dynamic: Friction coefficients [-]. The contact sticks while |Ft| <= mu_static
-        FN and, once sliding, slides with |Ft| = mu_dynamic FN until the trial force falls back
-        under that limit (particle-particle contacts pass fric for both).
+      mu_static, mu_dynamic: Friction coefficients [-]. The contact sticks while |Ft| <=
+        max(mu_static, mu_dynamic) FN and, once sliding, slides with |Ft| = mu_dynamic FN until the
+        trial force falls back under that limit (particle-particle contacts pass fric for both).
+        The max: a static limit below the sliding force would make slip *raise* the force above
+        the spring's (the contact chatters and pulls harder than it is loaded); Coulomb's law has
+        static >= dynamic, so fricd > frics means the wall sticks up to fricd (nothing changes
+        when fricd <= frics, the paper's 0.3 / 0.3 included).
       sliding: History flag (1.0 sliding, 0.0 sticking), shape (...).
       dt: Time step [s].
       in_contact: Boolean (...), overlap > 0; the history is cleared where False.
@@ -59,7 +63,7 @@ def tangential_force(spring, v_t, normal, fn, kt, meff, tdamp, mu_static, mu_dyn
     dtc = 2.0 * tdamp * jnp.sqrt(meff * kt)
     f_trial = -_e(kt) * xi - _e(dtc) * v_t
     mag = _norm(f_trial)[..., 0]
-    limit_now = jnp.where(sliding > 0.5, mu_dynamic, mu_static) * fn
+    limit_now = jnp.where(sliding > 0.5, mu_dynamic, jnp.maximum(mu_static, mu_dynamic)) * fn
     slip = mag > limit_now
     scale = jnp.where(slip, mu_dynamic * fn / mag, 1.0)
     f = f_trial * _e(scale)

@@ -162,8 +162,12 @@ def top_view_png(path, x, r, active, extent=0.12, title=""):
 
 def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(25.0,), scale: str = "small",
           seed: int = 0, dtype: str = "float32", progress: bool = True, pair_capacity_factor: float = 2.0,
-          **overrides) -> list[dict]:
+          cases=None, **overrides) -> list[dict]:
     """Run every (saturation, contact angle, drop height) case as one batched computation.
+
+    The cases are the product of the three lists, or, when `cases` is given, exactly those
+    (saturation [-], contact angle [deg], drop height [cm]) triples: paper Table 5 is two
+    one-parameter sweeps (S at 40 deg, theta at S = 0.1), not a product.
 
     One plug is prepared (at the first saturation's bridge volume); every case starts from it with
     its own VOL (eqs. 14-15 on the plug's porosity and coordination), contact angle and impact
@@ -171,6 +175,14 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
     trajectory.h5, top_view.png). Returns the table rows.
     """
     clock = Clock()
+    if cases is not None:
+        cases = [tuple(float(v) for v in c) for c in cases]
+        if not cases or any(len(c) != 3 for c in cases):
+            raise ValueError(f"Sweep field 'cases' = {cases!r} must be a non-empty list of "
+                             "(saturation [-], contact_angle_deg [deg], drop_height_cm [cm]) triples")
+        saturations = list(dict.fromkeys(c[0] for c in cases))
+        contact_angles_deg = list(dict.fromkeys(c[1] for c in cases))
+        heights_cm = list(dict.fromkeys(c[2] for c in cases))
     for s in saturations:
         if not 0 < float(s) < 1:
             raise ValueError(f"Sweep field 'saturation' = {s} [-] must lie in (0, 1)")
@@ -184,8 +196,9 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
     prepare_out(out)
     plug, _ = _plug(scale, seed, sv, base.replace(contact_angle=math.radians(float(contact_angles_deg[0]))), dtype, progress)
     stats = _specimen_stats(plug, sv)
-    cases = list(itertools.product([float(s) for s in saturations], [float(a) for a in contact_angles_deg],
-                                   [float(h) for h in heights_cm]))
+    if cases is None:
+        cases = list(itertools.product([float(s) for s in saturations], [float(a) for a in contact_angles_deg],
+                                       [float(h) for h in heights_cm]))
     vols = [_vol({**sv, "saturation": s}, stats) for s, _, _ in cases]
     for (s, a, h), v in zip(cases, vols):
         if not 0 < v <= 1:
