@@ -14,3 +14,16 @@ def _release_compiled_programs():
     import jax
 
     jax.clear_caches()
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _private_preparation_cache(tmp_path_factory):
+    # Prepared specimens (drop plugs, SHPB specimens) are cached on disk; the tests must neither
+    # read a user's cache nor leave files in it. Subprocesses and notebook kernels inherit this.
+    old = os.environ.get("JAXDEM_CACHE")
+    os.environ["JAXDEM_CACHE"] = str(tmp_path_factory.mktemp("jaxdem-cache"))
+    yield
+    if old is None:
+        os.environ.pop("JAXDEM_CACHE", None)
+    else:
+        os.environ["JAXDEM_CACHE"] = old

@@ -19,8 +19,11 @@ def test_batched_sweep_matches_single_runs(tmp_path):
     table = json.load(open(tmp_path / "sw" / "table.json"))["rows"]
     assert [r["saturation"] for r in table] == [0.02, 0.02, 0.05, 0.05]
     assert os.path.exists(tmp_path / "sw" / "table.csv")
+    # The single run reads the plug the sweep prepared from the cache: same result as a fresh one.
     single = drop.run_drop(str(tmp_path / "one"), saturation=0.05, drop_height_cm=75.0, contact_angle_deg=40.0,
                            progress=False, **TINY)
+    assert "from_cache" in single["plug_preparation"]
+    assert "from_cache" not in json.load(open(tmp_path / "sw" / "table.json"))["plug"]["plug_preparation"]
     batched = json.load(open(tmp_path / "sw" / rows[3]["folder"] / "summary.json"))
     assert single["VOL"] == pytest.approx(batched["VOL"], rel=1e-12)
     assert single["pile_height_mm"] == pytest.approx(batched["pile_height_mm"], abs=1e-6)

@@ -14,6 +14,7 @@ import itertools
 import json
 import math
 import os
+import types
 
 import jax
 import jax.numpy as jnp
@@ -25,7 +26,7 @@ from ..io import TrajectoryWriter, write_summary
 from ..neighbors import remap_history
 from ..batch import member as _member, run_batched, shard as _shard, stack as _stack
 from ..simulate import check_range, kinetic_energy, resolve_params, run
-from ..state import State, Status, make_state
+from ..state import Status, make_state
 from ..walls import make_walls
 from ._common import Clock, ScenarioParam, make_physics, prepare_out, resolve, split_overrides
 
@@ -47,14 +48,58 @@ PARAMETERS = {
 }
 
 
-def _plug(scale, seed, sv, params, dtype, progress):
-    """Settle the plug in the ring on a plate, dry; returns the state and config.
+_PLUG_KEYS = ("specimen_diameter", "specimen_height", "dry_density", "size_scale", "n_particles", "prep_time")
+_WET_FIELDS = ("VOL", "contact_angle", "surface_tension")
+
+
+@dataclasses.dataclass
+class Plug:
+    """A prepared (dry, settled) plug: positions [m] (n, 3), radii [m] (n,), the pair keys of its
+    neighbour list and their per-pair history (tangential and rolling springs), all numpy."""
+
+    position: np.ndarray
+    radius: np.ndarray
+    pair_i: np.ndarray
+    pair_j: np.ndarray
+    history: dict
+    info: dict
+
+    @property
+    def pairs(self):
+        # remap_history and coordination_number need only the keys.
+        return types.SimpleNamespace(i=self.pair_i, j=self.pair_j)
+
+
+def _plug_cache_path(sv, params, dtype, seed):
+    import hashlib
+
+    key = {k: sv[k] for k in _PLUG_KEYS}
+    key.update(seed=seed, dtype=dtype, version=1,
+               params={k: v for k, v in params.to_dict().items() if k not in _WET_FIELDS})
+    h = hashlib.sha1(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    root = os.environ.get("JAXDEM_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "jaxdem"))
+    return os.path.join(root, f"drop-plug-{h}.npz")
+
+
+def prepare_plug(sv, params, dtype="float32", seed=0, progress=True, cache=True) -> Plug:
+    """Settle the plug in the ring on a plate, dry (scenario fields `sv`, physics `params`).
 
     The paper prepares its specimens at a controlled dry density (1410 kg/m^3, e = 0.88) before
     wetting them; poured with bridges already active, grains stick on first touch and the plug
     stays far looser (e near 3 measured at small scale), so the bridges are switched on only at
     the impact state, where VOL follows from this plug's porosity (eqs. 14-15).
+
+    The plug depends on the specimen fields, the dry physics, the seed and dtype, not on S, theta
+    or h: it is cached in $JAXDEM_CACHE (default ~/.cache/jaxdem), so the cases of a sweep, later
+    sweeps and a rerun after a crash share one preparation (at full scale, 9.2e5 steps).
     """
+    path = _plug_cache_path(sv, params, dtype, seed)
+    if cache and os.path.exists(path):
+        d = np.load(path)
+        hist = {k[5:]: d[k] for k in d.files if k.startswith("hist_")}
+        info = json.loads(str(d["info"]))
+        info["from_cache"] = path
+        return Plug(d["position"], d["radius"], d["pair_i"], d["pair_j"], hist, info)
     R = 0.5 * sv["specimen_diameter"]
     H = sv["specimen_height"]
     mean_mass = packing.mean_volume("river_sand", sv["size_scale"]) * float(params.density)
@@ -67,10 +112,21 @@ def _plug(scale, seed, sv, params, dtype, progress):
     state, config = make_state(x, r, walls=walls, box_lo=(-m, -m, -2 * float(r.max())), box_hi=(m, m, top),
                                dtype=dtype)
     p = resolve_params(params, r)
-    if sv["prep_time"] > 0:
-        state, config, _ = run(state, p, config, int(math.ceil(sv["prep_time"] / float(p.dt))), chunk=5000,
-                               progress=progress, label="drop: plug prep")
-    return state, config
+    clock = Clock()
+    steps = int(math.ceil(sv["prep_time"] / float(p.dt))) if sv["prep_time"] > 0 else 0
+    if steps:
+        state, config, _ = run(state, p, config, steps, chunk=5000, progress=progress, label="drop: plug prep")
+    info = {"prep_steps": steps, "prep_wall_time_s": clock.elapsed(), "prep_time_step_s": float(p.dt),
+            "kinetic_energy_after_prep_J": float(kinetic_energy(state, p))}
+    plug = Plug(np.asarray(state.position), np.asarray(state.radius), np.asarray(state.pairs.i),
+                np.asarray(state.pairs.j), {k: np.asarray(v) for k, v in state.pair_history.items()}, info)
+    if cache:
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        tmp = path + ".tmp.npz"
+        np.savez(tmp, position=plug.position, radius=plug.radius, pair_i=plug.pair_i, pair_j=plug.pair_j,
+                 info=json.dumps(info), **{f"hist_{k}": v for k, v in plug.history.items()})
+        os.replace(tmp, path)
+    return plug
 
 
 def _specimen_stats(state, sv):
@@ -95,7 +151,7 @@ def _vol(sv, stats):
                                stats["specimen_volume_m3"], stats["particle_count"])
 
 
-def _impact_state(plug: State, params_max, sv, dtype):
+def _impact_state(plug: Plug, params_max, sv, dtype):
     """The plug lifted just above a bare plate, every grain at the impact velocity."""
     x = np.asarray(plug.position, float)
     r = np.asarray(plug.radius, float)
@@ -107,7 +163,7 @@ def _impact_state(plug: State, params_max, sv, dtype):
     state, config = make_state(x, r, walls=walls, box_lo=(-half, -half, -2 * float(r.max())), box_hi=(half, half, top),
                                dtype=dtype, capillary=True, params=params_max)
     # Bridges and springs of the plug carry over (same grains, same pairs).
-    hist = remap_history(plug.pairs, state.pairs, plug.pair_history, state.n)
+    hist = remap_history(plug.pairs, state.pairs, {k: jnp.asarray(v) for k, v in plug.history.items()}, state.n)
     return state.replace(pair_history=hist), config
 
 
@@ -162,12 +218,13 @@ def top_view_png(path, x, r, active, extent=0.12, title=""):
 
 def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(25.0,), scale: str = "small",
           seed: int = 0, dtype: str = "float32", progress: bool = True, pair_capacity_factor: float = 2.0,
-          cases=None, **overrides) -> list[dict]:
+          cases=None, cache: bool = True, **overrides) -> list[dict]:
     """Run every (saturation, contact angle, drop height) case as one batched computation.
 
     The cases are the product of the three lists, or, when `cases` is given, exactly those
     (saturation [-], contact angle [deg], drop height [cm]) triples: paper Table 5 is two
-    one-parameter sweeps (S at 40 deg, theta at S = 0.1), not a product.
+    one-parameter sweeps (S at 40 deg, theta at S = 0.1), not a product. `cache`: reuse a plug
+    prepared earlier with the same specimen fields, dry physics and seed (`prepare_plug`).
 
     One plug is prepared (at the first saturation's bridge volume); every case starts from it with
     its own VOL (eqs. 14-15 on the plug's porosity and coordination), contact angle and impact
@@ -194,8 +251,8 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
     dt_ = jnp.float32 if dtype == "float32" else jnp.float64
     base = make_physics(phys, dt_)
     prepare_out(out)
-    plug, _ = _plug(scale, seed, sv, base.replace(contact_angle=math.radians(float(contact_angles_deg[0]))), dtype, progress)
-    stats = _specimen_stats(plug, sv)
+    plug = prepare_plug(sv, base, dtype, seed, progress, cache=cache)
+    stats = {**_specimen_stats(plug, sv), "plug_preparation": plug.info}
     if cases is None:
         cases = list(itertools.product([float(s) for s in saturations], [float(a) for a in contact_angles_deg],
                                        [float(h) for h in heights_cm]))
