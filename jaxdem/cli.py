@@ -65,6 +65,10 @@ def main(argv=None) -> int:
     sw.add_argument("--saturation", default="0.1", help="comma-separated water saturations S [-], each in (0, 1)")
     sw.add_argument("--contact-angle-deg", default="40", help="comma-separated contact angles [deg], each in [0, 90)")
     sw.add_argument("--height-cm", default="25", help="comma-separated drop heights [cm]")
+    sw.add_argument("--cases", default=None, metavar="S:THETA:H,...",
+                    help="explicit cases instead of the product, e.g. 0.1:40:25,0.3:40:75 (S [-], theta [deg], h [cm])")
+    sw.add_argument("--table5", action="store_true",
+                    help="paper Table 5's cases: S 0.025-0.3 at 40 deg and theta 10-80 deg at S = 0.1, h 25 and 75 cm (18)")
     sw.add_argument("--scale", choices=["small", "full"], default="small")
     sw.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a parameter (repeatable)")
     sw.add_argument("--seed", type=int, default=0)
@@ -110,9 +114,19 @@ def main(argv=None) -> int:
 
             floats = lambda t, name: [float(v) for v in t.split(",") if v.strip()] or (_ for _ in ()).throw(
                 ValueError(f"--{name} needs at least one value"))
+            cases = None
+            if args.table5:
+                cases = drop.table5_cases()
+            elif args.cases:
+                cases = []
+                for item in args.cases.split(","):
+                    parts = item.split(":")
+                    if len(parts) != 3:
+                        raise ValueError(f"--cases item {item!r} must be S:THETA_DEG:HEIGHT_CM, e.g. 0.1:40:25")
+                    cases.append(tuple(float(v) for v in parts))
             rows = drop.sweep(args.out, floats(args.saturation, "saturation"), floats(args.contact_angle_deg, "contact-angle-deg"),
                               floats(args.height_cm, "height-cm"), scale=args.scale, seed=args.seed, dtype=dtype,
-                              progress=not args.quiet, **_parse_sets(args.set))
+                              progress=not args.quiet, cases=cases, **_parse_sets(args.set))
             for r in rows:
                 print(json.dumps(r))
             print(f"table in {args.out}/table.csv and table.json")

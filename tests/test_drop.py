@@ -71,6 +71,26 @@ def test_sweep_sharded_over_two_host_devices(tmp_path):
     assert json.loads(r.stdout.strip().splitlines()[-1]) == ["S0.02_theta40_h25", "S0.05_theta10_h75"]
 
 
+def test_table5_cases_and_paper_values_match_the_shared_tables():
+    path = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "data", "paper_tables.json")
+    if not os.path.exists(path):
+        pytest.skip("the project's shared paper tables are not next to this checkout")
+    t = json.load(open(path))["drop_test"]
+    cases = drop.table5_cases()
+    assert len(cases) == len(set(cases)) == 18
+    for h in (25, 75):
+        tab = t["table5_ls_dyna_pile_height"][f"h{h}"]
+        want = {(float(s), 40.0): v for s, v in tab["saturation_sweep_theta40"].items()}
+        want.update({(0.1, float(a)): v for a, v in tab["contact_angle_sweep_S0.10"].items()})
+        assert {(s, a) for s, a, hh in cases if hh == h} == set(want)
+        assert {k: drop.PAPER_LSDYNA_MM[(*k, float(h))] for k in want} == want
+        for s, v in t["table2_pile_height"][f"h{h}"]["experiment"].items():
+            assert drop.PAPER_EXPERIMENT_MM[(float(s), 40.0, float(h))] == tuple(v)
+        for s, v in t["table2_pile_height"][f"h{h}"]["ls_dyna_simulation"].items():
+            # Table 2's LS-DYNA column repeats Table 5's S sweep except at S = 0.3, h = 75 (5.5 vs 5.2).
+            assert drop.PAPER_LSDYNA_MM[(float(s), 40.0, float(h))] == v or (s, h) == ("0.30", 75)
+
+
 def test_cli_sweep(tmp_path):
     import subprocess, sys
     r = subprocess.run([sys.executable, "-m", "jaxdem.cli", "sweep", "drop", "--saturation", "0.02,0.05",

@@ -216,6 +216,30 @@ def top_view_png(path, x, r, active, extent=0.12, title=""):
     fig.tight_layout(); fig.savefig(path); plt.close(fig)
 
 
+# Flores-Johnson et al. 2016, Table 2 (experiment, mean and sd; LS-DYNA) and Table 5 (LS-DYNA
+# sweeps): pile height at the centre [mm] for the full 14 mm x 8 mm plug, keyed by
+# (saturation [-], contact angle [deg], drop height [cm]). The experiment used theta of the real sand
+# (the paper models it as 40 deg).
+PAPER_EXPERIMENT_MM = {(0.1, 40.0, 25.0): (6.8, 0.4), (0.2, 40.0, 25.0): (7.4, 0.4), (0.3, 40.0, 25.0): (8.3, 0.5),
+                       (0.1, 40.0, 75.0): (4.6, 0.6), (0.2, 40.0, 75.0): (5.0, 0.1), (0.3, 40.0, 75.0): (6.2, 0.2)}
+PAPER_LSDYNA_MM = {
+    **{(s, 40.0, 25.0): h for s, h in ((0.025, 5.2), (0.05, 5.4), (0.1, 5.4), (0.2, 5.5), (0.3, 5.7))},
+    **{(0.1, a, 25.0): h for a, h in ((80.0, 4.0), (60.0, 5.1), (50.0, 5.2), (10.0, 5.7))},
+    **{(s, 40.0, 75.0): h for s, h in ((0.025, 4.3), (0.05, 4.5), (0.1, 4.5), (0.2, 4.6), (0.3, 5.2))},
+    **{(0.1, a, 75.0): h for a, h in ((80.0, 3.1), (60.0, 4.2), (50.0, 4.4), (10.0, 4.7))},
+}
+
+
+def table5_cases(heights_cm=(25.0, 75.0)) -> list[tuple[float, float, float]]:
+    """Paper Table 5's cases as (saturation [-], contact angle [deg], drop height [cm]): S = 2.5-30 %
+    at 40 deg and theta = 10-80 deg at S = 10 % (the shared point once), at each height."""
+    out = []
+    for h in heights_cm:
+        out += [(s, 40.0, float(h)) for s in (0.025, 0.05, 0.1, 0.2, 0.3)]
+        out += [(0.1, a, float(h)) for a in (10.0, 50.0, 60.0, 80.0)]
+    return out
+
+
 def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(25.0,), scale: str = "small",
           seed: int = 0, dtype: str = "float32", progress: bool = True, pair_capacity_factor: float = 2.0,
           cases=None, cache: bool = True, **overrides) -> list[dict]:
@@ -322,7 +346,11 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
         top_view_png(os.path.join(folders[k], "top_view.png"), m.position, m.radius, m.active, sv["plate_size"],
                      f"h = {h:g} cm, S = {s * 100:g} %, theta = {a:g} deg")
         rows.append({"saturation": s, "contact_angle_deg": a, "drop_height_cm": h, "VOL": v,
-                     "pile_height_mm": res["pile_height_mm"], "grains_beyond_20mm": res["grains_beyond_20mm"],
+                     "pile_height_mm": res["pile_height_mm"],
+                     "pile_height_over_plug_height": res["pile_height_mm"] / (sv["specimen_height"] * 1e3),
+                     "paper_ls_dyna_mm": PAPER_LSDYNA_MM.get((s, a, h)),
+                     "paper_experiment_mm": (PAPER_EXPERIMENT_MM.get((s, a, h)) or (None,))[0],
+                     "grains_beyond_20mm": res["grains_beyond_20mm"],
                      "lost_particles": res["lost_particles"], "at_rest": bool(kes[k] < rest), "folder": os.path.basename(folders[k])})
     with open(os.path.join(out, "table.csv"), "w", newline="") as f:
         wr = csv.DictWriter(f, fieldnames=list(rows[0]))
