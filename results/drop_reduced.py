@@ -1,19 +1,27 @@
-"""Drop test at a reduced scale: paper-size grains in a 5 mm x 3 mm plug, Table 5's two sweeps.
+"""Drop test at a reduced scale: paper-size grains in a 5 mm x 3 mm plug, paper Table 5's cases.
 
-Paper Table 5 varies S at theta = 40 deg and theta at S = 10 %, at h = 25 and 75 cm. Here the same
-cases run as one batched computation (`drop.sweep(cases=...)`): river sand at its real sizes
+Paper Table 5 varies S at theta = 40 deg and theta at S = 10 %, at h = 25 and 75 cm (18 cases).
+Here they run as batched computations (`drop.sweep(cases=...)`): river sand at its real sizes
 (size_scale 1; coarser grains weaken cohesion against inertia as 1/size_scale^2), a plug of
 5 mm x 3 mm (1,367 grains) instead of 14 mm x 8 mm (28,579), nc = 5.5 as in the paper's eq. 15
-example, 20 ms after impact. Usage: python results/drop_reduced.py OUT [max_time_s]
+example, 20 ms after impact, float32. Two batches of the same plug (seed 0), so that each fits a
+session on 2 CPU cores:
+  main: S 0.05, 0.1, 0.3 at 40 deg and theta 10, 80 deg at S 0.1, both heights (10 cases)
+  rest: S 0.025, 0.2 at 40 deg and theta 50, 60 deg at S 0.1, both heights (8 cases)
+Usage: python results/drop_reduced.py OUT [main|rest|all] [max_time_s]
 """
 import sys
 
 from jaxdem.scenarios import drop
 
 out = sys.argv[1]
-max_time = float(sys.argv[2]) if len(sys.argv) > 2 else 0.02
-cases = [(s, 40.0, h) for h in (25.0, 75.0) for s in (0.05, 0.1, 0.3)]
-cases += [(0.1, a, h) for h in (25.0, 75.0) for a in (10.0, 80.0)]
+which = sys.argv[2] if len(sys.argv) > 2 else "main"
+max_time = float(sys.argv[3]) if len(sys.argv) > 3 else 0.02
+main = [(s, 40.0, h) for h in (25.0, 75.0) for s in (0.05, 0.1, 0.3)]
+main += [(0.1, a, h) for h in (25.0, 75.0) for a in (10.0, 80.0)]
+rest = [(s, 40.0, h) for h in (25.0, 75.0) for s in (0.025, 0.2)]
+rest += [(0.1, a, h) for h in (25.0, 75.0) for a in (50.0, 60.0)]
+cases = {"main": main, "rest": rest, "all": drop.table5_cases()}[which]
 rows = drop.sweep(out, cases=cases, size_scale=1.0, specimen_diameter=5e-3, specimen_height=3e-3,
                   coordination=5.5, max_time=max_time, output_interval=1e-3)
 for r in rows:

@@ -103,19 +103,19 @@ def test_cli_sweep(tmp_path):
 
 @pytest.mark.slow
 def test_reduced_scale_trends_follow_the_paper(tmp_path):
-    """Paper section 4.2: higher saturation and lower contact angle give a higher pile (h = 25 cm).
+    """Paper section 4.2 / Table 5: higher saturation and lower contact angle give a higher pile.
 
-    Paper-size grains (size_scale 1) in a smaller plug, about 1,400 grains: coarse grains weaken
-    capillary cohesion against inertia by size_scale^2 (the Bond number), and at size_scale 2 the
-    plug splashes completely (measured: no grain left within 1 mm of the centre for S = 0.05-0.2).
-    Not yet run to completion (estimated over an hour on 2 CPU cores):
-    `python -m pytest -m slow tests/test_drop.py`.
+    The reduced scale of `results/drop_reduced.py` (h = 25 cm cases of its "main" batch): paper-size
+    grains (size_scale 1: coarse grains weaken capillary cohesion against inertia by size_scale^2,
+    and at size_scale 2 the plug splashes completely) in a 5 mm x 3 mm plug, 1,367 grains, nc = 5.5,
+    20 ms after impact. About 45 min on 2 CPU cores: `python -m pytest -m slow tests/test_drop.py`.
     """
-    rows = drop.sweep(str(tmp_path), [0.05, 0.3], [10.0, 80.0], [25.0], progress=False, max_time=0.04, coordination=5.5,
-                      size_scale=1.0, specimen_diameter=5e-3, specimen_height=3e-3)
+    cases = [(0.05, 40.0, 25.0), (0.1, 40.0, 25.0), (0.3, 40.0, 25.0), (0.1, 10.0, 25.0), (0.1, 80.0, 25.0)]
+    rows = drop.sweep(str(tmp_path), cases=cases, progress=False, size_scale=1.0, specimen_diameter=5e-3,
+                      specimen_height=3e-3, coordination=5.5, max_time=0.02, output_interval=1e-3)
     H = {(r["saturation"], r["contact_angle_deg"]): r["pile_height_mm"] for r in rows}
-    assert H[(0.3, 10.0)] > H[(0.05, 10.0)]
-    assert H[(0.3, 10.0)] > H[(0.3, 80.0)]
+    assert H[(0.3, 40.0)] > H[(0.05, 40.0)], H
+    assert H[(0.1, 10.0)] > H[(0.1, 80.0)], H
 
 
 def test_batched_overflow_regrows_and_matches_single_run():

@@ -48,6 +48,8 @@ PARAMETERS = {
 }
 
 
+_MAX_CHUNK = 2000  # steps per jitted call of the sweep
+
 _PLUG_KEYS = ("specimen_diameter", "specimen_height", "dry_density", "size_scale", "n_particles", "prep_time")
 _WET_FIELDS = ("VOL", "contact_angle", "surface_tension")
 
@@ -319,15 +321,28 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
     rest = sv["rest_ke_per_grain"] * n
     ke_b = jax.jit(jax.vmap(kinetic_energy))
 
-    def on_chunk(b):
-        for k, w in enumerate(writers):
-            w.append(_member(b, k))
+    every = max(1, int(round(sv["output_interval"] / dt)))
+    # Chunks are short (progress, and an overflow re-runs only its chunk); a frame is written
+    # every `per_frame` chunks (about `output_interval`) and at the end.
+    per_frame = -(-every // _MAX_CHUNK)
+    chunk = max(1, every // per_frame)
+    n_steps = int(math.ceil(sv["max_time"] / dt))
+    count = [0]
 
-    on_chunk(states)
-    chunk = max(1, int(round(sv["output_interval"] / dt)))
-    states, config, info = run_batched(states, params_b, config, int(math.ceil(sv["max_time"] / dt)), chunk=chunk,
+    def on_chunk(b):
+        count[0] += 1
+        if count[0] % per_frame == 0:
+            for k, w in enumerate(writers):
+                w.append(_member(b, k))
+
+    for k, w in enumerate(writers):
+        w.append(_member(states, k))
+    states, config, info = run_batched(states, params_b, config, n_steps, chunk=chunk,
                                        on_chunk=on_chunk, progress=progress, label="drop sweep",
                                        stop_when=lambda b: bool(np.all(np.asarray(ke_b(b, params_b)) < rest)))
+    if count[0] % per_frame:
+        for k, w in enumerate(writers):
+            w.append(_member(states, k))
     for w in writers:
         w.close()
     rows = []
