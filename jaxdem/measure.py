@@ -31,6 +31,30 @@ def pile_height(position, radius, active=None, centre_radius: float = 1.0e-3, to
     return float(np.mean(sel[: max(1, top_k)]))
 
 
+def contiguous_height(position, radius, active=None, centre_radius: float = 1.0e-3, gap: float | None = None) -> float:
+    """Top [m] of the stack of grains within `centre_radius` [m] of the z axis that reaches down to
+    the plate z = 0 without a vertical gap wider than `gap` [m] (default: the smallest grain
+    diameter). Grains above such a gap (a cluster in flight after an impact) do not count, so
+    this is the pile height while material is still airborne; for a pile at rest it equals
+    the highest top at the centre.
+    """
+    x = np.asarray(position, float)
+    r = np.asarray(radius, float)
+    act = np.ones(len(r), bool) if active is None else np.asarray(active, bool)
+    sel = act & (np.hypot(x[:, 0], x[:, 1]) <= centre_radius)
+    if not np.any(sel):
+        return 0.0
+    bottom, top = x[sel, 2] - r[sel], x[sel, 2] + r[sel]
+    g = 2.0 * float(r[act].min()) if gap is None else float(gap)
+    order = np.argsort(bottom)
+    b, t = bottom[order], top[order]
+    reach = np.maximum.accumulate(t)  # highest top of the grains below and including each one
+    below = np.concatenate([[0.0], reach[:-1]])
+    gaps = np.nonzero(b > below + g)[0]
+    k = gaps[0] if gaps.size else len(b)
+    return float(reach[k - 1]) if k > 0 else 0.0
+
+
 def radial_profile(position, radius, active=None, bin_width: float = 0.5e-3, r_max: float | None = None):
     """Highest grain top per radial bin [m]. Returns (bin centres [m], heights [m]; NaN = empty bin)."""
     rho, top = surface_tops(position, radius, active)

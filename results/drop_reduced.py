@@ -8,7 +8,8 @@ example, 20 ms after impact, float32. Two batches of the same plug (seed 0), so 
 session on 2 CPU cores:
   main: S 0.05, 0.1, 0.3 at 40 deg and theta 10, 80 deg at S 0.1, both heights (10 cases)
   rest: S 0.025, 0.2 at 40 deg and theta 50, 60 deg at S 0.1, both heights (8 cases)
-Usage: python results/drop_reduced.py OUT [main|rest|all] [max_time_s]
+  h25: the h = 25 cm cases of main (5 cases; what the slow trend test runs)
+Usage: python results/drop_reduced.py OUT [main|rest|all|h25] [max_time_s] [pair_capacity_factor]
 """
 import sys
 
@@ -17,12 +18,13 @@ from jaxdem.scenarios import drop
 out = sys.argv[1]
 which = sys.argv[2] if len(sys.argv) > 2 else "main"
 max_time = float(sys.argv[3]) if len(sys.argv) > 3 else 0.02
+factor = float(sys.argv[4]) if len(sys.argv) > 4 else 2.0
 main = [(s, 40.0, h) for h in (25.0, 75.0) for s in (0.05, 0.1, 0.3)]
 main += [(0.1, a, h) for h in (25.0, 75.0) for a in (10.0, 80.0)]
 rest = [(s, 40.0, h) for h in (25.0, 75.0) for s in (0.025, 0.2)]
 rest += [(0.1, a, h) for h in (25.0, 75.0) for a in (50.0, 60.0)]
-cases = {"main": main, "rest": rest, "all": drop.table5_cases()}[which]
+cases = {"main": main, "rest": rest, "all": drop.table5_cases(), "h25": [c for c in main if c[2] == 25.0]}[which]
 rows = drop.sweep(out, cases=cases, size_scale=1.0, specimen_diameter=5e-3, specimen_height=3e-3,
-                  coordination=5.5, max_time=max_time, output_interval=1e-3)
+                  coordination=5.5, max_time=max_time, output_interval=1e-3, pair_capacity_factor=factor)
 for r in rows:
     print(r)

@@ -108,11 +108,13 @@ def test_reduced_scale_trends_follow_the_paper(tmp_path):
     The reduced scale of `results/drop_reduced.py` (h = 25 cm cases of its "main" batch): paper-size
     grains (size_scale 1: coarse grains weaken capillary cohesion against inertia by size_scale^2,
     and at size_scale 2 the plug splashes completely) in a 5 mm x 3 mm plug, 1,367 grains, nc = 5.5,
-    20 ms after impact. About 45 min on 2 CPU cores: `python -m pytest -m slow tests/test_drop.py`.
+    12 ms after impact. About 65 min on 2 CPU cores (15 min of plug preparation, 5 x 1,367 grains
+    at 3.3e5 particle-steps/s): `python -m pytest -m slow tests/test_drop.py`.
     """
     cases = [(0.05, 40.0, 25.0), (0.1, 40.0, 25.0), (0.3, 40.0, 25.0), (0.1, 10.0, 25.0), (0.1, 80.0, 25.0)]
     rows = drop.sweep(str(tmp_path), cases=cases, progress=False, size_scale=1.0, specimen_diameter=5e-3,
-                      specimen_height=3e-3, coordination=5.5, max_time=0.02, output_interval=1e-3)
+                      specimen_height=3e-3, coordination=5.5, max_time=0.012, output_interval=1e-3,
+                      pair_capacity_factor=1.3)
     H = {(r["saturation"], r["contact_angle_deg"]): r["pile_height_mm"] for r in rows}
     assert H[(0.3, 40.0)] > H[(0.05, 40.0)], H
     assert H[(0.1, 10.0)] > H[(0.1, 80.0)], H

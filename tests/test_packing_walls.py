@@ -78,6 +78,25 @@ def test_angle_of_repose_on_known_shapes(angle, R_top):
     assert measure.pile_height(x, r) == pytest.approx(7e-3, abs=tol)
 
 
+def test_contiguous_height_ignores_a_cluster_in_flight():
+    # A column of 10 touching grains (r = 0.1 mm) standing on the plate: 2 mm; a cluster of 3
+    # above a 1 mm gap (after an impact) counts for the highest top but not for the stack.
+    r = 1e-4
+    col = [(0.0, 0.0, r + 2 * r * k) for k in range(10)]
+    air = [(0.0, 0.0, 3e-3 + r + 2 * r * k) for k in range(3)]
+    far = [(5e-3, 0.0, 4e-3)]  # outside the centre radius
+    x = np.array(col + air + far)
+    rr = np.full(len(x), r)
+    assert measure.contiguous_height(x, rr) == pytest.approx(2e-3, rel=1e-12)
+    assert measure.pile_height(x, rr, top_k=1) == pytest.approx(3.6e-3, rel=1e-12)
+    # Once the cluster has landed on the column the two agree.
+    x[10:13, 2] -= 1e-3
+    assert measure.contiguous_height(x, rr) == pytest.approx(2.6e-3, rel=1e-12)
+    assert measure.pile_height(x, rr, top_k=1) == pytest.approx(2.6e-3, rel=1e-12)
+    # Nothing touches the plate: no pile.
+    assert measure.contiguous_height(x[10:13] + [0, 0, 1e-3], rr[10:13]) == 0.0
+
+
 def test_sphere_bounces_on_triangle_plate_like_on_plane():
     from jaxdem import simulate
     from jaxdem.params import make_params

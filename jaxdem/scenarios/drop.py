@@ -45,6 +45,10 @@ PARAMETERS = {
     "max_time": ScenarioParam(0.04, 0.3, "s", "longest simulated time after impact"),
     "rest_ke_per_grain": ScenarioParam(1e-12, 1e-13, "J", "run stops when the mean kinetic energy per grain falls below this"),
     "output_interval": ScenarioParam(2.0e-3, 5.0e-3, "s", "simulated time between trajectory frames"),
+    "capillary_walls": ScenarioParam(0, 0, "-", "1 = liquid bridges between grains and the plate too (sphere-plane, "
+                                     "spec PHYSICS 3 option); 0 = grain-grain only, as LS-DYNA"),
+    "capillary_on_contact": ScenarioParam(0, 0, "-", "1 = a bridge forms only on contact and lasts to rupture; "
+                                          "0 = exists whenever the gap is below d_crit, as LS-DYNA"),
 }
 
 
@@ -162,8 +166,12 @@ def _impact_state(plug: Plug, params_max, sv, dtype):
     half = 0.5 * sv["plate_size"]
     walls = make_walls(planes=[dict(point=(0, 0, 0), normal=(0, 0, 1))])
     top = float(x[:, 2].max()) + 0.02
+    for name in ("capillary_walls", "capillary_on_contact"):
+        if sv[name] not in (0, 1):
+            raise ValueError(f"Scenario parameter '{name}' = {sv[name]} [-] must be 0 or 1")
     state, config = make_state(x, r, walls=walls, box_lo=(-half, -half, -2 * float(r.max())), box_hi=(half, half, top),
-                               dtype=dtype, capillary=True, params=params_max)
+                               dtype=dtype, capillary=True, params=params_max,
+                               capillary_walls=bool(sv["capillary_walls"]), capillary_on_contact=bool(sv["capillary_on_contact"]))
     # Bridges and springs of the plug carry over (same grains, same pairs).
     hist = remap_history(plug.pairs, state.pairs, {k: jnp.asarray(v) for k, v in plug.history.items()}, state.n)
     return state.replace(pair_history=hist), config
@@ -187,6 +195,8 @@ def measure_pile(x, r, active, plate_size):
         frac.append(float(mass[sel].sum() / mass.sum()))
     return {
         "pile_height_mm": measure.pile_height(x, r, act, centre_radius=1.0e-3) * 1e3,
+        # Excludes material in flight above a gap (the same as pile_height_mm once at rest).
+        "pile_height_contiguous_mm": measure.contiguous_height(x, r, act, centre_radius=1.0e-3) * 1e3,
         "ejecta_mass_fraction_by_radius_mm": {f"{int(lo)}-{'inf' if hi > 1e8 else int(hi)}": f for lo, hi, f in
                                               zip(edges_mm[:-1], edges_mm[1:], frac)},
         "grains_beyond_10mm": int(np.sum(act & (rho > 0.01))),

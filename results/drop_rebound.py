@@ -1,0 +1,42 @@
+"""What makes the reduced-scale wet plug rebound? Short single runs (2 ms after impact) from the
+cached plug of results/drop_reduced.py, S = 0.1, theta = 40 deg, h = 25 cm, one change each.
+
+Prints, per variant, the mass-weighted mean vertical velocity of the grains within 1 mm of the
+axis (the rebound) and the 90th percentile of the radial position (the spreading) at each frame.
+Usage: python results/drop_rebound.py OUT
+"""
+import json
+import os
+import sys
+
+import numpy as np
+
+from jaxdem.io import read_trajectory
+from jaxdem.scenarios import drop
+
+out = sys.argv[1]
+common = dict(size_scale=1.0, specimen_diameter=5e-3, specimen_height=3e-3, coordination=5.5, max_time=0.002,
+              output_interval=5e-4, pair_capacity_factor=1.3, progress=False)
+variants = {
+    "baseline": {},
+    "capillary_walls": dict(capillary_walls=1),
+    "NDAMP_0.9": dict(NDAMP=0.9),
+    "nearly_dry_S0.001": dict(saturation=0.001),
+    "capillary_on_contact": dict(capillary_on_contact=1),
+}
+res = {}
+for name, kw in variants.items():
+    s = kw.pop("saturation", 0.1)
+    d = os.path.join(out, name)
+    rows = drop.sweep(d, cases=[(s, 40.0, 25.0)], **common, **kw)
+    t = read_trajectory(os.path.join(d, rows[0]["folder"], "trajectory.h5"))
+    line = []
+    for k in range(1, len(t["time"])):
+        x, v, r = t["position"][k], t["velocity"][k], t["radius"][k]
+        rho = np.hypot(x[:, 0], x[:, 1])
+        c = rho < 1e-3
+        line.append({"t_ms": float(t["time"][k]) * 1e3, "vz_centre_m_per_s": float(np.average(v[c, 2], weights=r[c] ** 3)),
+                     "rho90_mm": float(np.percentile(rho, 90)) * 1e3})
+    res[name] = {"overrides": kw, "saturation": s, "VOL": rows[0]["VOL"], "frames": line}
+    print(name, " | ".join(f"{f['t_ms']:.1f} ms: vz {f['vz_centre_m_per_s']:.3f} rho90 {f['rho90_mm']:.2f}" for f in line), flush=True)
+json.dump(res, open(os.path.join(out, "rebound.json"), "w"), indent=1)
