@@ -46,6 +46,11 @@ def test_bad_sweep_inputs(tmp_path, kw, field):
         drop.sweep(str(tmp_path), progress=False, **{**TINY, "prep_time": 0.0}, **kw)
 
 
+def test_bad_capillary_switch_fails_before_preparation(tmp_path):
+    with pytest.raises(ValueError, match="capillary_walls"):
+        drop.sweep(str(tmp_path), cases=[(0.05, 40.0, 25.0)], progress=False, capillary_walls=2, **TINY)
+
+
 def test_bad_physical_inputs():
     from jaxdem.params import make_params
     with pytest.raises(ValueError, match="VOL"):
@@ -95,7 +100,10 @@ def test_cli_sweep(tmp_path):
     import subprocess, sys
     r = subprocess.run([sys.executable, "-m", "jaxdem.cli", "sweep", "drop", "--saturation", "0.02,0.05",
                         "--contact-angle-deg", "40", "--height-cm", "25", "--set", "n_particles=60", "--set", "prep_time=0.002",
-                        "--set", "max_time=0.0005", "--set", "coordination=5.5", "--out", str(tmp_path), "--quiet"],
+                        "--set", "max_time=0.0005", "--set", "coordination=5.5", "--out", str(tmp_path), "--quiet",
+                        # Sphere-plate bridges and bridges formed on contact (whose per-pair flag the
+                        # dry plug's history lacks: it starts at zero at impact) run too.
+                        "--set", "capillary_walls=1", "--set", "capillary_on_contact=1"],
                        capture_output=True, text=True, cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     assert r.returncode == 0, r.stderr[-2000:]
     assert (tmp_path / "table.csv").read_text().count("\n") == 3

@@ -3,11 +3,13 @@
 import os
 
 import nbformat
+import pytest
 from nbclient import NotebookClient
 
 HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
+@pytest.mark.slow  # 54 s here; the calibration pieces it uses are in tests/test_calibrate.py
 def test_slump_calibration_notebook_executes(monkeypatch):
     monkeypatch.setenv("JAXDEM_NB_SCALE", "tiny")
     nb = nbformat.read(os.path.join(HERE, "notebooks", "slump_calibration.ipynb"), as_version=4)

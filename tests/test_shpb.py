@@ -12,16 +12,8 @@ import pytest
 
 from jaxdem.scenarios import shpb
 
-@pytest.fixture(autouse=True, scope="module")
-def _specimen_cache(tmp_path_factory):
-    # One prepared specimen shared by this module's tests, never a stale one from elsewhere.
-    old = os.environ.get("JAXDEM_CACHE")
-    os.environ["JAXDEM_CACHE"] = str(tmp_path_factory.mktemp("cache"))
-    yield
-    if old is None:
-        os.environ.pop("JAXDEM_CACHE")
-    else:
-        os.environ["JAXDEM_CACHE"] = old
+# The prepared specimen is cached in the session's private cache (conftest): this module's tests
+# and the SHPB notebook (the same tiny specimen) prepare it once.
 
 
 TINY = dict(specimen_diameter=8e-3, specimen_length=4e-3, size_scale=3.0, incident_bar_length=0.3,

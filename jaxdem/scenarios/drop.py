@@ -166,15 +166,13 @@ def _impact_state(plug: Plug, params_max, sv, dtype):
     half = 0.5 * sv["plate_size"]
     walls = make_walls(planes=[dict(point=(0, 0, 0), normal=(0, 0, 1))])
     top = float(x[:, 2].max()) + 0.02
-    for name in ("capillary_walls", "capillary_on_contact"):
-        if sv[name] not in (0, 1):
-            raise ValueError(f"Scenario parameter '{name}' = {sv[name]} [-] must be 0 or 1")
     state, config = make_state(x, r, walls=walls, box_lo=(-half, -half, -2 * float(r.max())), box_hi=(half, half, top),
                                dtype=dtype, capillary=True, params=params_max,
                                capillary_walls=bool(sv["capillary_walls"]), capillary_on_contact=bool(sv["capillary_on_contact"]))
     # Bridges and springs of the plug carry over (same grains, same pairs).
     hist = remap_history(plug.pairs, state.pairs, {k: jnp.asarray(v) for k, v in plug.history.items()}, state.n)
-    return state.replace(pair_history=hist), config
+    # Fields the dry plug had no use for (the on-contact bridge flag) start from zero.
+    return state.replace(pair_history={**state.pair_history, **hist}), config
 
 
 def _impact_speed(h_cm):
@@ -284,6 +282,9 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
             raise ValueError(f"Sweep field 'contact_angle_deg' = {a} [deg] must lie in [0, 90)")
     phys, scen = split_overrides(overrides, PARAMETERS)
     sv = resolve(PARAMETERS, scale, {**scen, "saturation": float(saturations[0])})
+    for name in ("capillary_walls", "capillary_on_contact"):
+        if sv[name] not in (0, 1):
+            raise ValueError(f"Scenario parameter '{name}' = {sv[name]} [-] must be 0 or 1")
     dt_ = jnp.float32 if dtype == "float32" else jnp.float64
     base = make_physics(phys, dt_)
     prepare_out(out)
