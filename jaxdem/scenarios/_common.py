@@ -60,6 +60,17 @@ def make_physics(phys_overrides: dict, dtype) -> Any:
                                        for k, v in phys_overrides.items()})
 
 
+def cache_path(prefix: str, key: dict) -> str:
+    """File for a prepared specimen in $JAXDEM_CACHE (default ~/.cache/jaxdem), named by a hash of
+    `key` (every input the preparation depends on, JSON-serialisable)."""
+    import hashlib
+    import json
+
+    h = hashlib.sha1(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    root = os.environ.get("JAXDEM_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "jaxdem"))
+    return os.path.join(root, f"{prefix}-{h}.npz")
+
+
 def prepare_out(out: str) -> str:
     os.makedirs(out, exist_ok=True)
     return out

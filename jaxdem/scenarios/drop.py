@@ -28,7 +28,7 @@ from ..batch import member as _member, run_batched, shard as _shard, stack as _s
 from ..simulate import check_range, kinetic_energy, resolve_params, run
 from ..state import Status, make_state
 from ..walls import make_walls
-from ._common import Clock, ScenarioParam, make_physics, prepare_out, resolve, split_overrides
+from ._common import Clock, ScenarioParam, cache_path, make_physics, prepare_out, resolve, split_overrides
 
 PARAMETERS = {
     "specimen_diameter": ScenarioParam(7.0e-3, 14.0e-3, "m", "diameter of the ring that shapes the plug"),
@@ -77,14 +77,10 @@ class Plug:
 
 
 def _plug_cache_path(sv, params, dtype, seed):
-    import hashlib
-
     key = {k: sv[k] for k in _PLUG_KEYS}
     key.update(seed=seed, dtype=dtype, version=1,
                params={k: v for k, v in params.to_dict().items() if k not in _WET_FIELDS})
-    h = hashlib.sha1(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
-    root = os.environ.get("JAXDEM_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "jaxdem"))
-    return os.path.join(root, f"drop-plug-{h}.npz")
+    return cache_path("drop-plug", key)
 
 
 def prepare_plug(sv, params, dtype="float32", seed=0, progress=True, cache=True) -> Plug:

@@ -37,7 +37,7 @@ from ..io import TrajectoryWriter, write_summary
 from ..simulate import host_loop, kinetic_energy, resolve_params, run
 from ..state import make_state
 from ..walls import make_walls
-from ._common import Clock, ScenarioParam, make_physics, prepare_out, resolve, split_overrides
+from ._common import Clock, ScenarioParam, cache_path, make_physics, prepare_out, resolve, split_overrides
 
 PARAMETERS = {
     "specimen_diameter": ScenarioParam(19.0e-3, 19.0e-3, "m", "specimen (= bar = sleeve inner) diameter"),
@@ -83,16 +83,11 @@ _PREP_KEYS = ("specimen_diameter", "specimen_length", "size_scale", "n_particles
 
 
 def _prep_cache_path(sv, params, dtype, seed):
-    import hashlib
-    import json
-
     key = {k: sv[k] for k in _PREP_KEYS}
     key.update(seed=seed, dtype=dtype, version=2,
                params={k: v for k, v in params.to_dict().items() if k in ("density", "youngs_modulus", "poisson_ratio",
                                                                         "NDAMP", "TDAMP", "NORMK", "SHEARK", "TSSFAC")})
-    h = hashlib.sha1(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
-    root = os.environ.get("JAXDEM_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "jaxdem"))
-    return os.path.join(root, f"shpb-specimen-{h}.npz")
+    return cache_path("shpb-specimen", key)
 
 
 def prepare_specimen(sv, params, dtype="float32", seed=0, progress=True, cache=True):
