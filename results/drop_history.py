@@ -29,13 +29,13 @@ for folder in sorted(f for f in os.listdir(root) if os.path.exists(os.path.join(
         x, v, r, act = tr["position"][k], tr["velocity"][k], tr["radius"][k] if tr["radius"].ndim == 2 else tr["radius"], tr["active"][k]
         m = 4 / 3 * np.pi * r**3 * rho_s
         ke = 0.5 * m * np.sum(v * v, axis=1) * act
-        near = np.hypot(x[:, 0], x[:, 1]) < 2 * R
+        rho = np.hypot(x[:, 0], x[:, 1])
+        near = rho < 2 * R
         res = measure_pile(x, r, act, plate)
         hist.append({"t_ms": float(tr["time"][k]) * 1e3, "H_mm": res["pile_height_mm"],
                      "H_contiguous_mm": res["pile_height_contiguous_mm"],
-                     "vz_centre_m_per_s": float(np.average(v[np.hypot(x[:, 0], x[:, 1]) < 1e-3, 2],
-                                                           weights=m[np.hypot(x[:, 0], x[:, 1]) < 1e-3])),
-                     "rho90_mm": float(np.percentile(np.hypot(x[:, 0], x[:, 1])[act > 0], 90)) * 1e3,
+                     "vz_centre_m_per_s": float(np.average(v[rho < 1e-3, 2], weights=m[rho < 1e-3])),
+                     "rho90_mm": float(np.percentile(rho[act > 0], 90)) * 1e3,
                      "ke_pile_J": float(ke[near].sum()), "ke_all_J": float(ke.sum()),
                      "beyond_20mm": res["grains_beyond_20mm"]})
     out[folder] = hist

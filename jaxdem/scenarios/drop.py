@@ -336,20 +336,21 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
     n_steps = int(math.ceil(sv["max_time"] / dt))
     count = [0]
 
+    def write_frame(b):
+        for k, w in enumerate(writers):
+            w.append(_member(b, k))
+
     def on_chunk(b):
         count[0] += 1
         if count[0] % per_frame == 0:
-            for k, w in enumerate(writers):
-                w.append(_member(b, k))
+            write_frame(b)
 
-    for k, w in enumerate(writers):
-        w.append(_member(states, k))
+    write_frame(states)
     states, config, info = run_batched(states, params_b, config, n_steps, chunk=chunk,
                                        on_chunk=on_chunk, progress=progress, label="drop sweep",
                                        stop_when=lambda b: bool(np.all(np.asarray(ke_b(b, params_b)) < rest)))
     if count[0] % per_frame:
-        for k, w in enumerate(writers):
-            w.append(_member(states, k))
+        write_frame(states)
     for w in writers:
         w.close()
     rows = []
