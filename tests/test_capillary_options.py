@@ -177,7 +177,8 @@ def test_on_contact_flag_survives_forced_rebuild_mid_bridge():
     s = s.replace(pair_history={**s.pair_history, "bridge": s.pair_history["bridge"].at[k].set(1.0)})
     ref = simulate.step(s, p, c)
     assert float(ref.velocity[2, 0]) > 0  # the bridge pulls
-    moved = s.position.at[0].set(jnp.array([-1.0e-3, 1.0e-3, 0.0])).at[1].set(jnp.array([-1.0e-3, 1.0e-3 + 2.1 * R0, 0.0]))
+    dt_ = s.position.dtype
+    moved = s.position.at[0].set(jnp.array([-1.0e-3, 1.0e-3, 0.0], dt_)).at[1].set(jnp.array([-1.0e-3, 1.0e-3 + 2.1 * R0, 0.0], dt_))
     moved = s.replace(position=moved)
     reb = simulate.step(moved, p, c, force_rebuild=jnp.asarray(True))
     assert int(reb.pairs.rebuilds) == int(s.pairs.rebuilds) + 1

@@ -38,6 +38,21 @@ def test_batched_sweep_matches_single_runs(tmp_path):
     assert os.path.getsize(tmp_path / "one" / "top_view.png") > 1000
 
 
+def test_prep_physics_prepares_with_other_physics_than_the_impact(tmp_path):
+    """`prep_physics` changes only the dry preparation: an impact at NDAMP 0.9 reuses the plug
+    prepared at the default NDAMP, and the summary says which physics did what."""
+    drop.sweep(str(tmp_path / "a"), cases=[(0.05, 40.0, 25.0)], progress=False, **TINY)
+    rows = drop.sweep(str(tmp_path / "b"), cases=[(0.05, 40.0, 25.0)], progress=False, NDAMP=0.9,
+                      prep_physics={"NDAMP": 0.7}, **TINY)
+    s = json.load(open(tmp_path / "b" / rows[0]["folder"] / "summary.json"))
+    assert "from_cache" in s["plug_preparation"]
+    assert s["plug_preparation"]["physics_overrides"] == {"NDAMP": 0.7}
+    assert s["parameters"]["NDAMP"] == pytest.approx(0.9)
+    # Without prep_physics an NDAMP change is another plug (a cache miss).
+    rows = drop.sweep(str(tmp_path / "c"), cases=[(0.05, 40.0, 25.0)], progress=False, NDAMP=0.9, **TINY)
+    assert "from_cache" not in json.load(open(tmp_path / "c" / rows[0]["folder"] / "summary.json"))["plug_preparation"]
+
+
 @pytest.mark.parametrize("kw,field", [(dict(saturations=[1.2]), "saturation"), (dict(contact_angles_deg=[95.0]), "contact_angle"),
                                       (dict(heights_cm=[-1.0]), "drop_height_cm"), (dict(cases=[]), "cases"),
                                       (dict(cases=[(0.1, 40.0)]), "cases"), (dict(cases=[(0.1, 95.0, 25.0)]), "contact_angle")])
@@ -113,17 +128,20 @@ def test_cli_sweep(tmp_path):
 def test_reduced_scale_trends_follow_the_paper(tmp_path):
     """Paper section 4.2 / Table 5: higher saturation and lower contact angle give a higher pile.
 
-    The reduced scale of `results/drop_reduced.py` (h = 25 cm cases of its "main" batch): paper-size
-    grains (size_scale 1: coarse grains weaken capillary cohesion against inertia by size_scale^2,
-    and at size_scale 2 the plug splashes completely) in a 5 mm x 3 mm plug, 1,367 grains, nc = 5.5,
-    12 ms after impact. About 65 min on 2 CPU cores (15 min of plug preparation, 5 x 1,367 grains
-    at 3.3e5 particle-steps/s): `python -m pytest -m slow tests/test_drop.py`.
+    The reduced scale of `results/drop_rest.py`: paper-size grains (size_scale 1) in a 5 mm x
+    3 mm plug, 1,367 grains, nc = 5.5, h = 25 cm, run until at rest (at most 0.15 s: the core of
+    the frictional plug springs up off the plate at impact and lands again after roughly 0.1 s,
+    so shorter runs measure material in flight). The contiguous pile height (the stack touching
+    the plate) is compared. Long: one case steps at about 2-3e5 particle-steps/s on the 2-core CPU
+    (about 1.5-2.5 h per case of 1.7e6 steps, plus 15 min of plug preparation); GPU work:
+    `python -m pytest -m slow tests/test_drop.py -k trends`.
     """
-    cases = [(0.05, 40.0, 25.0), (0.1, 40.0, 25.0), (0.3, 40.0, 25.0), (0.1, 10.0, 25.0), (0.1, 80.0, 25.0)]
+    cases = [(0.05, 40.0, 25.0), (0.3, 40.0, 25.0), (0.1, 10.0, 25.0), (0.1, 80.0, 25.0)]
     rows = drop.sweep(str(tmp_path), cases=cases, progress=False, size_scale=1.0, specimen_diameter=5e-3,
-                      specimen_height=3e-3, coordination=5.5, max_time=0.012, output_interval=1e-3,
+                      specimen_height=3e-3, coordination=5.5, max_time=0.15, output_interval=5e-3,
                       pair_capacity_factor=1.3)
-    H = {(r["saturation"], r["contact_angle_deg"]): r["pile_height_mm"] for r in rows}
+    assert all(r["at_rest"] for r in rows), rows
+    H = {(r["saturation"], r["contact_angle_deg"]): r["pile_height_contiguous_mm"] for r in rows}
     assert H[(0.3, 40.0)] > H[(0.05, 40.0)], H
     assert H[(0.1, 10.0)] > H[(0.1, 80.0)], H
 

@@ -248,13 +248,15 @@ def table5_cases(heights_cm=(25.0, 75.0)) -> list[tuple[float, float, float]]:
 
 def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(25.0,), scale: str = "small",
           seed: int = 0, dtype: str = "float32", progress: bool = True, pair_capacity_factor: float = 2.0,
-          cases=None, cache: bool = True, **overrides) -> list[dict]:
+          cases=None, cache: bool = True, prep_physics: dict | None = None, **overrides) -> list[dict]:
     """Run every (saturation, contact angle, drop height) case as one batched computation.
 
     The cases are the product of the three lists, or, when `cases` is given, exactly those
     (saturation [-], contact angle [deg], drop height [cm]) triples: paper Table 5 is two
     one-parameter sweeps (S at 40 deg, theta at S = 0.1), not a product. `cache`: reuse a plug
     prepared earlier with the same specimen fields, dry physics and seed (`prepare_plug`).
+    `prep_physics`: physics overrides (Params names) for the dry plug preparation only, e.g. to
+    study the impact under another NDAMP from one cached plug; default: the impact's physics.
 
     One plug is prepared (at the first saturation's bridge volume); every case starts from it with
     its own VOL (eqs. 14-15 on the plug's porosity and coordination), contact angle and impact
@@ -283,9 +285,10 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
             raise ValueError(f"Scenario parameter '{name}' = {sv[name]} [-] must be 0 or 1")
     dt_ = jnp.float32 if dtype == "float32" else jnp.float64
     base = make_physics(phys, dt_)
+    prep_base = make_physics({**phys, **(prep_physics or {})}, dt_) if prep_physics else base
     prepare_out(out)
-    plug = prepare_plug(sv, base, dtype, seed, progress, cache=cache)
-    stats = {**_specimen_stats(plug, sv), "plug_preparation": plug.info}
+    plug = prepare_plug(sv, prep_base, dtype, seed, progress, cache=cache)
+    stats = {**_specimen_stats(plug, sv), "plug_preparation": {**plug.info, "physics_overrides": dict(prep_physics or {})}}
     if cases is None:
         cases = list(itertools.product([float(s) for s in saturations], [float(a) for a in contact_angles_deg],
                                        [float(h) for h in heights_cm]))
@@ -370,6 +373,7 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
                      f"h = {h:g} cm, S = {s * 100:g} %, theta = {a:g} deg")
         rows.append({"saturation": s, "contact_angle_deg": a, "drop_height_cm": h, "VOL": v,
                      "pile_height_mm": res["pile_height_mm"],
+                     "pile_height_contiguous_mm": res["pile_height_contiguous_mm"],
                      "pile_height_over_plug_height": res["pile_height_mm"] / (sv["specimen_height"] * 1e3),
                      "paper_ls_dyna_mm": PAPER_LSDYNA_MM.get((s, a, h)),
                      "paper_experiment_mm": (PAPER_EXPERIMENT_MM.get((s, a, h)) or (None,))[0],
