@@ -59,6 +59,8 @@ def main(argv=None) -> int:
     r.add_argument("--out", required=True, help="output folder")
     r.add_argument("--float64", action="store_true", help="run in double precision (default float32)")
     r.add_argument("--quiet", action="store_true", help="no progress output")
+    r.add_argument("--resume", action="store_true", help="drop only: continue the run in --out from its "
+                   "checkpoint (same --set values; a larger max_time extends it)")
     sw = sub.add_parser("sweep", help="batched sweep of a scenario (one compilation for all cases)",
                         formatter_class=argparse.RawDescriptionHelpFormatter, epilog=epilog)
     sw.add_argument("scenario", choices=["drop"])
@@ -75,6 +77,8 @@ def main(argv=None) -> int:
     sw.add_argument("--out", required=True, help="output folder (table.csv, table.json, one folder per case)")
     sw.add_argument("--float64", action="store_true")
     sw.add_argument("--quiet", action="store_true")
+    sw.add_argument("--resume", action="store_true", help="continue the sweep in --out from its checkpoint "
+                    "(same cases and --set values; a larger max_time extends it)")
     cal = sub.add_parser("calibrate", help="fit fricr and fricd to the slump test with optax (writes DIR/summary.json)",
                          formatter_class=argparse.RawDescriptionHelpFormatter, epilog=epilog)
     cal.add_argument("scenario", choices=["slump"])
@@ -104,8 +108,13 @@ def main(argv=None) -> int:
 
             mod = importlib.import_module(_SCENARIO_MODULES[args.scenario])
             fn = getattr(mod, f"run_{args.scenario}")
+            extra = {}
+            if args.resume:
+                if args.scenario != "drop":
+                    raise ValueError(f"--resume is available for the drop test only, not {args.scenario!r}")
+                extra["resume"] = True
             summary = fn(args.out, scale=args.scale, seed=args.seed, dtype=dtype, progress=not args.quiet,
-                         **_parse_sets(args.set))
+                         **extra, **_parse_sets(args.set))
             keys = [k for k in summary if k.endswith(("_mm", "_deg", "_MPa", "_s", "_per_s", "_J")) or k in ("particle_count", "packing_fraction", "coordination_number")]
             print(json.dumps({k: summary[k] for k in keys}, indent=1))
             print(f"outputs in {args.out}: summary.json, trajectory.h5 (+ .xdmf), PNG figures")
@@ -126,7 +135,7 @@ def main(argv=None) -> int:
                     cases.append(tuple(float(v) for v in parts))
             rows = drop.sweep(args.out, floats(args.saturation, "saturation"), floats(args.contact_angle_deg, "contact-angle-deg"),
                               floats(args.height_cm, "height-cm"), scale=args.scale, seed=args.seed, dtype=dtype,
-                              progress=not args.quiet, cases=cases, **_parse_sets(args.set))
+                              progress=not args.quiet, cases=cases, resume=args.resume, **_parse_sets(args.set))
             for r in rows:
                 print(json.dumps(r))
             print(f"table in {args.out}/table.csv and table.json")

@@ -53,6 +53,41 @@ def test_prep_physics_prepares_with_other_physics_than_the_impact(tmp_path):
     assert "from_cache" not in json.load(open(tmp_path / "c" / rows[0]["folder"] / "summary.json"))["plug_preparation"]
 
 
+def test_resume_from_checkpoint_continues_the_same_run(tmp_path):
+    """A sweep stopped at 0.5 ms and resumed to 1 ms (contact history from the checkpoint, neighbour
+    lists rebuilt) ends where the uninterrupted 1 ms sweep ends; its trajectory has the same frames."""
+    from jaxdem.io import read_trajectory
+    cases = [(0.02, 40.0, 25.0), (0.05, 40.0, 75.0)]
+    ref = drop.sweep(str(tmp_path / "ref"), cases=cases, progress=False, **TINY)
+    half = {**TINY, "max_time": 0.0005}
+    drop.sweep(str(tmp_path / "res"), cases=cases, progress=False, **half)
+    assert os.path.exists(tmp_path / "res" / "checkpoint.npz")
+    rows = drop.sweep(str(tmp_path / "res"), cases=cases, progress=False, resume=True, **TINY)
+    for r0, r1 in zip(ref, rows):
+        a = read_trajectory(str(tmp_path / "ref" / r0["folder"] / "trajectory.h5"))
+        b = read_trajectory(str(tmp_path / "res" / r1["folder"] / "trajectory.h5"))
+        # Same end (the half run's end-of-run frame, one step after its last interval, stays in
+        # the continued file, and the frames after it are counted from there).
+        assert b["time"][-1] == pytest.approx(a["time"][-1], rel=1e-6) and np.all(np.diff(b["time"]) >= 0)
+        np.testing.assert_allclose(b["position"][-1], a["position"][-1], atol=1e-8)
+        np.testing.assert_allclose(b["velocity"][-1], a["velocity"][-1], atol=1e-5)
+    s = json.load(open(tmp_path / "res" / rows[0]["folder"] / "summary.json"))
+    assert s["resumed_from_time_s"] == pytest.approx(0.0005, rel=1e-3)
+    # Another physics or case list is refused, naming the field.
+    with pytest.raises(ValueError, match="resume"):
+        drop.sweep(str(tmp_path / "res"), cases=cases, progress=False, resume=True, NDAMP=0.5, **TINY)
+    with pytest.raises(ValueError, match="resume"):
+        drop.sweep(str(tmp_path / "nothing"), cases=cases, progress=False, resume=True, **TINY)
+    # run_drop resumes too (its trajectory lives at the top of its folder).
+    one = {**TINY, "saturation": 0.02, "drop_height_cm": 25.0}
+    drop.run_drop(str(tmp_path / "one"), progress=False, **{**one, "max_time": 0.0005})
+    s1 = drop.run_drop(str(tmp_path / "one"), progress=False, resume=True, **one)
+    c = read_trajectory(str(tmp_path / "one" / "trajectory.h5"))
+    a = read_trajectory(str(tmp_path / "ref" / ref[0]["folder"] / "trajectory.h5"))
+    assert c["time"][-1] == pytest.approx(a["time"][-1], rel=1e-6) and s1["simulated_time_s"] == pytest.approx(0.001, rel=1e-3)
+    np.testing.assert_allclose(c["position"][-1], a["position"][-1], atol=1e-8)
+
+
 @pytest.mark.parametrize("kw,field", [(dict(saturations=[1.2]), "saturation"), (dict(contact_angles_deg=[95.0]), "contact_angle"),
                                       (dict(heights_cm=[-1.0]), "drop_height_cm"), (dict(cases=[]), "cases"),
                                       (dict(cases=[(0.1, 40.0)]), "cases"), (dict(cases=[(0.1, 95.0, 25.0)]), "contact_angle")])

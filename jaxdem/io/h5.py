@@ -62,12 +62,26 @@ class TrajectoryWriter:
     Args:
       path: Output .h5 path. config, params: stored as JSON attributes.
       kinetic_energy_fn: Optional function state -> kinetic energy [J], stored per frame.
+      append_after: None (a new file), or a time [s]: reopen an existing trajectory to append to it
+        (a resumed run), dropping its frames later than this time (written after the checkpoint
+        the run resumes from).
     """
 
-    def __init__(self, path: str, config: Any = None, params: Any = None, kinetic_energy_fn=None, extra_attrs=None):
+    def __init__(self, path: str, config: Any = None, params: Any = None, kinetic_energy_fn=None, extra_attrs=None,
+                 append_after: float | None = None):
         import h5py
 
         self.path = path
+        self._ke = kinetic_energy_fn
+        if append_after is not None:
+            self._f = h5py.File(path, "a")
+            t = self._f["time"][...] if "time" in self._f else np.zeros(0)
+            keep = int(np.sum(t <= append_after * (1 + 1e-9) + 1e-15))
+            for ds in self._f.values():
+                ds.resize(keep, axis=0)
+            self.frames = keep
+            self._f.flush()
+            return
         self._f = h5py.File(path, "w")
         self._f.attrs["schema"] = SCHEMA_VERSION
         from .. import __version__
@@ -78,7 +92,6 @@ class TrajectoryWriter:
             self._f.attrs["params"] = json.dumps(_jsonable(params.to_dict() if hasattr(params, "to_dict") else params))
         for k, v in (extra_attrs or {}).items():
             self._f.attrs[k] = json.dumps(_jsonable(v))
-        self._ke = kinetic_energy_fn
         self.frames = 0
 
     def _append(self, name: str, value: np.ndarray) -> None:

@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import __version__, measure, packing
+from .. import checkpoint as _checkpoint
 from ..contact.capillary import vol_from_saturation
 from ..io import TrajectoryWriter, write_summary
 from ..neighbors import remap_history
@@ -248,7 +249,8 @@ def table5_cases(heights_cm=(25.0, 75.0)) -> list[tuple[float, float, float]]:
 
 def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(25.0,), scale: str = "small",
           seed: int = 0, dtype: str = "float32", progress: bool = True, pair_capacity_factor: float = 2.0,
-          cases=None, cache: bool = True, prep_physics: dict | None = None, **overrides) -> list[dict]:
+          cases=None, cache: bool = True, prep_physics: dict | None = None, resume: bool = False,
+          **overrides) -> list[dict]:
     """Run every (saturation, contact angle, drop height) case as one batched computation.
 
     The cases are the product of the three lists, or, when `cases` is given, exactly those
@@ -257,6 +259,11 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
     prepared earlier with the same specimen fields, dry physics and seed (`prepare_plug`).
     `prep_physics`: physics overrides (Params names) for the dry plug preparation only, e.g. to
     study the impact under another NDAMP from one cached plug; default: the impact's physics.
+
+    Every frame also writes `out/checkpoint.npz` (the complete state of every case, contact history
+    included). `resume=True` continues the sweep in `out` from it: the same call with a larger
+    `max_time` extends a finished run; after a crash it loses at most one output interval. A
+    resumed sweep must have the same cases, physics and scenario fields (except `max_time`).
 
     One plug is prepared (at the first saturation's bridge volume); every case starts from it with
     its own VOL (eqs. 14-15 on the plug's porosity and coordination), contact angle and impact
@@ -316,6 +323,13 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
         plist.append(p)
     dt = min(float(p.dt) for p in plist)
     plist = [p.replace(dt=dt) for p in plist]
+    ckpt_path = os.path.join(out, "checkpoint.npz")
+    meta = json.loads(json.dumps({"cases": cases, "VOL": vols, "time_step_s": dt, "dtype": dtype, "seed": seed,
+                                  "scale": scale, "params": [p.to_dict() for p in plist],
+                                  "scenario": {k: v for k, v in sv.items() if k != "max_time"}}, default=str))
+    t_resume, steps_done = None, 0
+    if resume:
+        members, config, t_resume, steps_done = _resume(ckpt_path, meta, members, config)
     states = _shard(_stack(members), len(cases))
     params_b = _shard(_stack(plist), len(cases))
     folders = []
@@ -326,7 +340,8 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
         folders.append(d)
         writers.append(TrajectoryWriter(os.path.join(d, "trajectory.h5"), config, plist[k],
                                         extra_attrs={"scenario": "drop", "case": {"saturation": s, "contact_angle_deg": a,
-                                                                                   "drop_height_cm": h}}))
+                                                                                   "drop_height_cm": h}},
+                                        append_after=t_resume))
     n = state0.n
     rest = sv["rest_ke_per_grain"] * n
     ke_b = jax.jit(jax.vmap(kinetic_energy))
@@ -336,19 +351,23 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
     # every `per_frame` chunks (about `output_interval`) and at the end.
     per_frame = -(-every // _MAX_CHUNK)
     chunk = max(1, every // per_frame)
-    n_steps = int(math.ceil(sv["max_time"] / dt))
+    # Counted in steps (the float32 clock drifts by steps over 1e6 of them).
+    n_steps = max(0, int(math.ceil(sv["max_time"] / dt)) - steps_done)
     count = [0]
 
     def write_frame(b):
-        for k, w in enumerate(writers):
-            w.append(_member(b, k))
+        ms = [_member(b, k) for k in range(len(cases))]
+        for w, m in zip(writers, ms):
+            w.append(m)
+        _checkpoint.save(ckpt_path, ms, meta)
 
     def on_chunk(b):
         count[0] += 1
         if count[0] % per_frame == 0:
             write_frame(b)
 
-    write_frame(states)
+    if t_resume is None:
+        write_frame(states)
     states, config, info = run_batched(states, params_b, config, n_steps, chunk=chunk,
                                        on_chunk=on_chunk, progress=progress, label="drop sweep",
                                        stop_when=lambda b: bool(np.all(np.asarray(ke_b(b, params_b)) < rest)))
@@ -367,7 +386,8 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
                    "simulated_time_s": float(m.time), "kinetic_energy_J": float(kes[k]), "at_rest": bool(kes[k] < rest),
                    "parameters": plist[k].to_dict(), "scenario_parameters": sv, **res,
                    "wall_time_s": clock.elapsed(), "particle_steps_per_s": info["particle_steps_per_s"],
-                   "batch_size": len(cases), "status": Status.describe(int(m.status))}
+                   "batch_size": len(cases), "status": Status.describe(int(m.status)),
+                   "resumed_from_time_s": t_resume}
         write_summary(os.path.join(folders[k], "summary.json"), summary)
         top_view_png(os.path.join(folders[k], "top_view.png"), m.position, m.radius, m.active, sv["plate_size"],
                      f"h = {h:g} cm, S = {s * 100:g} %, theta = {a:g} deg")
@@ -388,14 +408,41 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
     return rows
 
 
+def _resume(path, meta, members, config):
+    """Members restored from the checkpoint `path` of the same sweep; (members, config, time [s], steps done)."""
+    from ..batch import harmonise
+
+    if not os.path.exists(path):
+        raise ValueError(f"Sweep field 'resume' = True but there is no checkpoint {path}")
+    arrays, saved = _checkpoint.load(path)
+    for k, v in meta.items():
+        if json.dumps(saved.get(k), sort_keys=True) != json.dumps(v, sort_keys=True):
+            raise ValueError(f"Sweep field 'resume': the checkpoint {path} has another '{k}' than this call "
+                             f"({saved.get(k)!r} vs {v!r}); only max_time may change")
+    restored = []
+    for m, a in zip(members, arrays):
+        st, config = _checkpoint.restore_state(m, a, config)
+        restored.append(st)
+    restored, config = harmonise(restored, config, 1.0, 1.0)
+    return restored, config, float(max(float(a["time"]) for a in arrays)), int(max(int(a["step"]) for a in arrays))
+
+
 def run_drop(out: str, scale: str = "small", seed: int = 0, dtype: str = "float32", progress: bool = True,
-             **overrides) -> dict:
-    """One drop test (a sweep of one case); writes the contract into `out` and returns its summary."""
+             resume: bool = False, **overrides) -> dict:
+    """One drop test (a sweep of one case); writes the contract into `out` and returns its summary.
+    `resume=True` continues the run in `out` from its checkpoint (see `sweep`)."""
     phys, scen = split_overrides(overrides, PARAMETERS)
     s = float(scen.pop("saturation", PARAMETERS["saturation"].small))
     h = float(scen.pop("drop_height_cm", PARAMETERS["drop_height_cm"].small))
     a = math.degrees(float(phys.pop("contact_angle", math.radians(40.0))))
-    rows = sweep(out, [s], [a], [h], scale=scale, seed=seed, dtype=dtype, progress=progress, **phys, **scen)
+    case = os.path.join(out, f"S{s:g}_theta{a:g}_h{h:g}")
+    if resume and os.path.exists(os.path.join(out, "trajectory.h5")):
+        # The trajectory goes back into the sweep's case folder to be continued there.
+        os.makedirs(case, exist_ok=True)
+        for name in ("trajectory.h5", "trajectory.xdmf"):
+            if os.path.exists(os.path.join(out, name)):
+                os.replace(os.path.join(out, name), os.path.join(case, name))
+    rows = sweep(out, [s], [a], [h], scale=scale, seed=seed, dtype=dtype, progress=progress, resume=resume, **phys, **scen)
     case = os.path.join(out, rows[0]["folder"])
     for name in ("summary.json", "top_view.png"):
         os.replace(os.path.join(case, name), os.path.join(out, name))
