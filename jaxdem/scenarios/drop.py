@@ -290,6 +290,8 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
     for name in ("capillary_walls", "capillary_on_contact"):
         if sv[name] not in (0, 1):
             raise ValueError(f"Scenario parameter '{name}' = {sv[name]} [-] must be 0 or 1")
+    if resume and not os.path.exists(os.path.join(out, "checkpoint.npz")):
+        raise ValueError(f"Sweep field 'resume' = True but there is no checkpoint {os.path.join(out, 'checkpoint.npz')}")
     dt_ = jnp.float32 if dtype == "float32" else jnp.float64
     base = make_physics(phys, dt_)
     prep_base = make_physics({**phys, **(prep_physics or {})}, dt_) if prep_physics else base
