@@ -35,7 +35,8 @@ from jaxdem.scenarios import slump  # noqa: E402
 PAPER = {"fricr": 0.1, "fricd": 0.3}
 BOUNDS = slump.CALIBRATION_BOUNDS
 TRUTH = {"fricr": 0.3, "fricd": 0.6}
-STARTS = [{"fricr": 0.1, "fricd": 0.3}, {"fricr": 0.7, "fricd": 0.15}, {"fricr": 0.05, "fricd": 1.0}]
+STARTS = [{"fricr": 0.1, "fricd": 0.3}, {"fricr": 0.7, "fricd": 0.15}, {"fricr": 0.05, "fricd": 1.0},
+          {"fricr": 0.3, "fricd": 0.1}, {"fricr": 0.03, "fricd": 0.6}]  # 3, 4: starts for a truth at the paper's point
 FD_REL = 0.25          # central FD step, fraction of the parameter (chosen from the gradient study)
 STUDY_STEPS = (0.1, 0.25, 0.5)
 
@@ -122,14 +123,20 @@ def study(model, out, theta0=PAPER):
     return res
 
 
-def fit(model, target, sigma, init, out_path, max_iter, extra, lr0=0.5, decay=0.9, fitted="average"):
+def fit(model, target, sigma, init, out_path, max_iter, extra, lr0=0.5, decay=0.9, fitted="average",
+        direction="gradient", lm_damping=0.1):
     import optax
 
     sched = optax.exponential_decay(lr0, transition_steps=1, decay_rate=decay)
-    extra = {**extra, "learning_rate_schedule": f"adam, lr = {lr0} x {decay}^k"}
+    if direction == "gauss_newton":
+        # lr0 is the fraction of the Levenberg-Marquardt step taken (1 = full step).
+        opt, label = optax.sgd(sched), f"Levenberg-Marquardt (damping {lm_damping}) steps x {lr0} x {decay}^k (optax.sgd)"
+    else:
+        opt, label = optax.adam(sched), f"adam, lr = {lr0} x {decay}^k"
+    extra = {**extra, "learning_rate_schedule": label}
     s = cal.calibrate(model, target, sigma, init, BOUNDS, method="crn_fd", fd_steps={k: FD_REL for k in model.names},
-                      learning_rate=sched, optimizer=optax.adam(sched), max_iter=max_iter, loss_tol=0.25,
-                      out=out_path, extra=extra, fitted=fitted)
+                      learning_rate=sched, optimizer=opt, max_iter=max_iter, loss_tol=0.25,
+                      out=out_path, extra=extra, fitted=fitted, direction=direction, lm_damping=lm_damping)
     s["fitted_uncertainty"] = param_uncertainty(s)
     cal.write_json(out_path, s)
     return s
@@ -147,7 +154,20 @@ def main(argv=None):
     ap.add_argument("--lr-decay", type=float, default=0.9, help="learning rate factor per iteration")
     ap.add_argument("--fitted", default="average", choices=("average", "last", "best"),
                     help="fitted point: mean of the last half of the iterates, last iterate, or lowest estimated loss")
+    ap.add_argument("--direction", default="gradient", choices=("gradient", "gauss_newton"),
+                    help="optimiser direction: the loss gradient (adam) or Levenberg-Marquardt steps (sgd)")
+    ap.add_argument("--lm-damping", type=float, default=0.1, help="Levenberg-Marquardt damping (gauss_newton)")
+    ap.add_argument("--truth", default=None, help="synthetic truth, e.g. fricr=0.1,fricd=0.3 (default %s)" % TRUTH)
+    ap.add_argument("--tag", default="", help="suffix of the synthetic result files (keeps earlier runs)")
     a = ap.parse_args(argv)
+    truth_d = dict(TRUTH)
+    if a.truth:
+        for item in a.truth.split(","):
+            k, v = item.split("=")
+            if k.strip() not in truth_d:
+                raise ValueError(f"--truth field {k.strip()!r} must be one of {sorted(truth_d)}")
+            truth_d[k.strip()] = float(v)
+    fkw = dict(lr0=a.lr0, decay=a.lr_decay, fitted=a.fitted, direction=a.direction, lm_damping=a.lm_damping)
     stages = {"study", "real", "synthetic", "grid"} if a.stage == "all" else set(a.stage.split(","))
     os.makedirs(a.out, exist_ok=True)
     clock = time.perf_counter()
@@ -168,26 +188,27 @@ def main(argv=None):
         s = fit(model, target, sigma, PAPER, os.path.join(a.out, "summary.json"), a.max_iter,
                 {"scale": scale, "seeds": list(seeds), "stage": "real fit to the paper's target (reduced scale)",
                  "paper_hand_calibration": {"fricr": 0.1, "fricd": 0.3, "ls_dyna_H_mm": 7.2, "ls_dyna_angle_deg": 23.1}},
-                lr0=a.lr0, decay=a.lr_decay, fitted=a.fitted)
+                **fkw)
         print(json.dumps({k: s[k] for k in ("fitted", "achieved", "simulations", "wall_time_s")}), file=sys.stderr)
     if "synthetic" in stages:
-        path = os.path.join(a.out, "synthetic_recovery.json")
-        res = json.load(open(path)) if os.path.exists(path) else {"truth": TRUTH, "runs": {}}
-        truth = np.array([TRUTH[k] for k in model.names])
+        TRUTH_ = truth_d
+        path = os.path.join(a.out, f"synthetic_recovery{a.tag}.json")
+        res = json.load(open(path)) if os.path.exists(path) else {"truth": TRUTH_, "runs": {}}
+        truth = np.array([TRUTH_[k] for k in model.names])
         y = model.evaluate(truth)
         meas = dict(zip(target, y.mean(0).tolist()))
         res.update({"truth": TRUTH, "measurements": meas, "measurement_members": y.tolist(), "sigma": sigma,
                     "scale": scale, "seeds": list(seeds)})
         for q in (int(i) for i in a.starts.split(",")):
-            s = fit(model, meas, sigma, STARTS[q], os.path.join(a.out, f"synthetic_start{q}.json"), a.max_iter,
-                    {"scale": scale, "seeds": list(seeds), "stage": f"synthetic recovery, start {q}", "truth": TRUTH},
-                    lr0=a.lr0, decay=a.lr_decay, fitted=a.fitted)
+            s = fit(model, meas, sigma, STARTS[q], os.path.join(a.out, f"synthetic_start{q}{a.tag}.json"), a.max_iter,
+                    {"scale": scale, "seeds": list(seeds), "stage": f"synthetic recovery, start {q}", "truth": TRUTH_},
+                    **fkw)
             u = s.get("fitted_uncertainty") or {}
             res["runs"][str(q)] = {"start": STARTS[q], "fitted": s["fitted"], "achieved": s["achieved"],
                                    "simulations": s["simulations"], "loss_history": s["loss_history"],
-                                   "fitted_uncertainty": u, "wall_time_s": s["wall_time_s"],
-                                   "error": {k: s["fitted"][k] - TRUTH[k] for k in TRUTH},
-                                   "within_2sd": ({k: abs(s["fitted"][k] - TRUTH[k]) <= 2 * u["sd"][k] for k in TRUTH}
+                                   "fitted_uncertainty": u, "wall_time_s": s["wall_time_s"], "direction": a.direction,
+                                   "error": {k: s["fitted"][k] - TRUTH_[k] for k in TRUTH_},
+                                   "within_2sd": ({k: abs(s["fitted"][k] - TRUTH_[k]) <= 2 * u["sd"][k] for k in TRUTH_}
                                                   if u else None)}
             cal.write_json(path, res)
     if "grid" in stages:

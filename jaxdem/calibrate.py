@@ -233,9 +233,10 @@ def write_json(path: str, obj: Any) -> None:
 
 
 def calibrate(model, target: dict, sigma: dict, init: dict, bounds: dict, *, method: str = "crn_fd",
-              fd_steps: dict | None = None, fd_relative: bool = True, learning_rate=0.3, max_iter: int = 10, loss_tol: float = 0.5,
+              fd_steps: dict | None = None, fd_relative: bool = True, learning_rate=None, max_iter: int = 10, loss_tol: float = 0.5,
               out: str | None = None, extra: dict | None = None, progress: bool = True, evaluate_final: bool = True,
-              optimizer=None, fitted: str = "average") -> dict:
+              optimizer=None, fitted: str = "average", direction: str = "gradient", lm_damping: float = 0.1,
+              max_step_u: float = 2.0) -> dict:
     """Fit the parameters `init` (names = model.names) to `target` with optax.
 
     The optimiser works on u = logit((theta - lo) / (hi - lo)) (`BoxTransform`), so theta stays in
@@ -245,7 +246,15 @@ def calibrate(model, target: dict, sigma: dict, init: dict, bounds: dict, *, met
     Stops after `max_iter` gradient evaluations or when L < `loss_tol`. `fitted`: 'average' (the
     mean, in u, of the last half of the iterates: Polyak-Ruppert averaging, robust to the noise of
     the ensemble estimate), 'last', or 'best' (lowest estimated loss; biased low by the noise: the
-    winner's curse). The fitted point is evaluated once more ('achieved'). Writes the summary
+    winner's curse). The fitted point is evaluated once more ('achieved').
+
+    `direction`: 'gradient' (optax consumes dL/du; default optimizer adam(learning_rate)) or
+    'gauss_newton' (Levenberg-Marquardt: optax consumes -du with du = -(Ju^T Ju + lm_damping
+    diag(Ju^T Ju))^-1 Ju^T r, r = (mean_y - target)/sigma, Ju the weighted Jacobian in u, the step
+    scaled down to at most `max_step_u` per coordinate; default optimizer sgd(learning_rate = 1):
+    the full step). With as many outputs as parameters and a usable Jacobian, Gauss-Newton needs
+    a few iterations where the gradient step needs tens (the loss is a sum of squares whose
+    curvature differs by orders of magnitude between directions). Writes the summary
     (keys target, initial, fitted, achieved, loss_history, gradient_method, simulations, ...) to
     `out` after every iteration. Returns it.
     """
@@ -258,7 +267,12 @@ def calibrate(model, target: dict, sigma: dict, init: dict, bounds: dict, *, met
     s = np.array([sigma[k] for k in out_names])
     theta0 = np.array([init[k] for k in names], float)
     u = jnp.asarray(bt.to_unconstrained(theta0))
-    opt = optimizer or optax.adam(learning_rate)
+    if direction not in ("gradient", "gauss_newton"):
+        raise ValueError(f"Field 'direction' = {direction!r} must be 'gradient' or 'gauss_newton'")
+    if not (lm_damping >= 0 and max_step_u > 0):
+        raise ValueError(f"Fields 'lm_damping' = {lm_damping} [-] must be >= 0 and 'max_step_u' = {max_step_u} [-] > 0")
+    opt = optimizer or (optax.sgd(1.0 if learning_rate is None else learning_rate) if direction == "gauss_newton"
+                        else optax.adam(0.3 if learning_rate is None else learning_rate))
     opt_state = opt.init(u)
     steps = np.array([(fd_steps or {}).get(k, 0.05) for k in names], float)
     clock = time.perf_counter()
@@ -266,7 +280,9 @@ def calibrate(model, target: dict, sigma: dict, init: dict, bounds: dict, *, met
                "achieved": None, "loss_history": [], "gradient_method": method, "simulations": 0,
                "bounds": {k: [a, b] for k, a, b in zip(names, bt.lo, bt.hi)}, "iterations": [],
                "fd_steps": dict(zip(names, steps.tolist())) if method == "crn_fd" else None,
-               "learning_rate": learning_rate if isinstance(learning_rate, float) else "schedule", "max_iter": max_iter, "loss_tol": loss_tol, **(extra or {})}
+               "learning_rate": learning_rate if isinstance(learning_rate, (float, type(None))) else "schedule",
+               "direction": direction, "lm_damping": lm_damping if direction == "gauss_newton" else None,
+               "max_iter": max_iter, "loss_tol": loss_tol, **(extra or {})}
     best = (math.inf, theta0)
     for it in range(max_iter):
         theta = bt.to_physical(np.asarray(u))
@@ -280,11 +296,21 @@ def calibrate(model, target: dict, sigma: dict, init: dict, bounds: dict, *, met
         L = weighted_loss(ybar, t, s)
         g_theta = 2.0 * ((ybar - t) / s**2) @ J
         g_u = g_theta * bt.jacobian(np.asarray(u))
+        step_u = None
+        if direction == "gauss_newton":
+            Ju = (J / s[:, None]) * bt.jacobian(np.asarray(u))[None, :]
+            A = Ju.T @ Ju
+            A = A + lm_damping * np.diag(np.diag(A)) + 1e-12 * np.trace(A) * np.eye(A.shape[0])
+            du = -np.linalg.solve(A, Ju.T @ ((ybar - t) / s))
+            big = float(np.max(np.abs(du)))
+            if big > max_step_u:
+                du = du * (max_step_u / big)
+            step_u = du.tolist()
         summary["loss_history"].append(L)
         summary["iterations"].append({"iteration": it, "theta": bt.as_dict(theta), "outputs": dict(zip(out_names, ybar.tolist())),
                                       "loss": L, "jacobian": J.tolist(), "grad_theta": g_theta.tolist(),
                                       "jacobian_se": per.get("jacobian_se"), "fd_steps": per.get("steps"),
-                                      "members": per.get("members"),
+                                      "members": per.get("members"), "gauss_newton_step_u": step_u,
                                       "simulations_so_far": summary["simulations"],
                                       "wall_time_s": time.perf_counter() - clock})
         if L < best[0]:
@@ -299,7 +325,8 @@ def calibrate(model, target: dict, sigma: dict, init: dict, bounds: dict, *, met
             sys.stderr.flush()
         if L < loss_tol:
             break
-        updates, opt_state = opt.update(jnp.asarray(g_u), opt_state, u)
+        descent = g_u if direction == "gradient" else -np.asarray(step_u)
+        updates, opt_state = opt.update(jnp.asarray(descent), opt_state, u)
         u = optax.apply_updates(u, updates)
     us = [bt.to_unconstrained(np.array([it["theta"][k] for k in names])) for it in summary["iterations"]]
     rules = {"average": "mean (logit space) of the last half of the iterates", "last": "last iterate",

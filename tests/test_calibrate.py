@@ -114,6 +114,26 @@ def test_optax_loop_recovers_a_linear_model_and_counts_simulations(tmp_path):
     assert json.load(open(tmp_path / "s.json"))["fitted"] == s["fitted"]
 
 
+def test_gauss_newton_direction_recovers_the_linear_model_in_a_few_iterations():
+    """The same ill-conditioned problem that takes adam ~100 iterations: Levenberg-Marquardt steps
+    (consumed by optax.sgd) reach the truth in a handful, and stay in the box."""
+    m = _Quadratic()
+    truth = np.array([0.3, 0.6])
+    y = m.A @ truth + m.b + m.noise.mean(0)
+    target = {"H_mm": y[0], "angle_deg": y[1]}
+    kw = dict(fd_steps={"fricr": 0.25, "fricd": 0.25}, loss_tol=1e-8, progress=False, fitted="last")
+    bounds = {"fricr": (0.005, 1.0), "fricd": (0.01, 1.5)}
+    for init in ({"fricr": 0.1, "fricd": 0.3}, {"fricr": 0.9, "fricd": 0.05}, {"fricr": 0.01, "fricd": 1.4}):
+        s = cal.calibrate(m, target, {"H_mm": 0.1, "angle_deg": 0.9}, init, bounds, direction="gauss_newton",
+                          max_iter=12, **kw)
+        assert s["fitted"]["fricr"] == pytest.approx(0.3, abs=1e-4), s["loss_history"]
+        assert s["fitted"]["fricd"] == pytest.approx(0.6, abs=1e-4), s["loss_history"]
+        assert len(s["loss_history"]) <= 10 and s["direction"] == "gauss_newton"
+        assert s["iterations"][0]["gauss_newton_step_u"] is not None
+    with pytest.raises(ValueError, match="direction"):
+        cal.calibrate(m, target, {"H_mm": 0.1, "angle_deg": 0.9}, init, bounds, direction="newton", **kw)
+
+
 def test_no_recompilation_across_calibration_iterations(tiny, tmp_path):
     from jaxdem.scenarios import slump
 
