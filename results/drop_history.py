@@ -34,12 +34,17 @@ for folder in sorted(f for f in os.listdir(root) if os.path.exists(os.path.join(
         res = measure_pile(x, r, act, plate)
         hist.append({"t_ms": float(tr["time"][k]) * 1e3, "H_mm": res["pile_height_mm"],
                      "H_contiguous_mm": res["pile_height_contiguous_mm"],
-                     "vz_centre_m_per_s": float(np.average(v[rho < 1e-3, 2], weights=m[rho < 1e-3])),
+                     # NaN once no grain is left within 1 mm of the axis (a hollow centre).
+                     "vz_centre_m_per_s": float(np.average(v[c, 2], weights=m[c])) if (c := (rho < 1e-3) & (act > 0)).any() else float("nan"),
+                     "grains_within_1mm": int(np.sum((rho < 1e-3) & (act > 0))),
+                     "z_max_centre_mm": float(np.max(x[c, 2] + r[c])) * 1e3 if c.any() else float("nan"),
+                     "z_com_mm": float(np.average(x[act > 0, 2], weights=m[act > 0])) * 1e3,
                      "rho90_mm": float(np.percentile(rho[act > 0], 90)) * 1e3,
                      "ke_pile_J": float(ke[near].sum()), "ke_all_J": float(ke.sum()),
                      "beyond_20mm": res["grains_beyond_20mm"]})
     out[folder] = hist
     print(folder, " ".join(f"{h['t_ms']:.1f}:{h['H_mm']:.2f}/{h['H_contiguous_mm']:.2f}" for h in hist))
     print("   vz centre", " ".join(f"{h['vz_centre_m_per_s']:.3f}" for h in hist), " rho90", " ".join(f"{h['rho90_mm']:.2f}" for h in hist))
+    print("   grains < 1 mm", " ".join(str(h["grains_within_1mm"]) for h in hist), " z_com", " ".join(f"{h['z_com_mm']:.2f}" for h in hist))
     print("   KE pile", " ".join(f"{h['ke_pile_J']:.1e}" for h in hist[-4:]), " all", f"{hist[-1]['ke_all_J']:.1e}")
 json.dump(out, open(os.path.join(root, "history.json"), "w"), indent=1)

@@ -1,18 +1,26 @@
 """One reduced-scale drop case run towards rest (the plug of results/drop_reduced.py: paper-size
 grains, 5 mm x 3 mm, 1,367 grains, nc = 5.5, float32), single case per process: on this 2-core
-CPU a one-case run steps at about 6-7e5 particle-steps/s, twice the per-case rate of a batch that
-shares the largest case's cutoff. Frames every 5 ms; the run stops at rest (mean kinetic energy
-per grain < 1e-12 J) or at max_time.
-Usage: python results/drop_rest.py OUT S:THETA_DEG:H_CM [max_time_s]
+CPU a one-case run steps at about 2-3e5 particle-steps/s with two such processes side by side,
+more per case than a batch sharing the largest case's cutoff. Frames (and the checkpoint) every
+5 ms; the run stops at rest (mean kinetic energy per grain < rest_ke_per_grain) or at max_time.
+Usage: python results/drop_rest.py OUT S:THETA_DEG:H_CM [max_time_s (0.12)] [rest_ke_per_grain_J (1e-12)]
+       [NAME=VALUE ...] [resume]
+NAME=VALUE: any other scenario or physical parameter of drop.sweep (e.g. capillary_walls=1,
+fricr=0.3); `resume`: continue OUT from its checkpoint (e.g. with a larger max_time).
 """
 import sys
 
 from jaxdem.scenarios import drop
 
-out = sys.argv[1]
-case = tuple(float(v) for v in sys.argv[2].split(":"))
-max_time = float(sys.argv[3]) if len(sys.argv) > 3 else 0.12
-rows = drop.sweep(out, cases=[case], size_scale=1.0, specimen_diameter=5e-3, specimen_height=3e-3,
-                  coordination=5.5, max_time=max_time, output_interval=5e-3, pair_capacity_factor=1.3)
+args = [a for a in sys.argv[1:] if "=" not in a and a != "resume"]
+extra = {a.split("=")[0]: float(a.split("=")[1]) for a in sys.argv[1:] if "=" in a}
+extra = {k: int(v) if k in ("capillary_walls", "capillary_on_contact") else v for k, v in extra.items()}
+out = args[0]
+case = tuple(float(v) for v in args[1].split(":"))
+max_time = float(args[2]) if len(args) > 2 else 0.12
+rest = float(args[3]) if len(args) > 3 else 1e-12
+rows = drop.sweep(out, cases=[case], **{**dict(size_scale=1.0, specimen_diameter=5e-3, specimen_height=3e-3,
+                  coordination=5.5, output_interval=5e-3, pair_capacity_factor=1.3), **extra},
+                  max_time=max_time, rest_ke_per_grain=rest, resume="resume" in sys.argv[1:])
 for r in rows:
     print(r, flush=True)

@@ -73,6 +73,10 @@ def test_resume_from_checkpoint_continues_the_same_run(tmp_path):
         np.testing.assert_allclose(b["velocity"][-1], a["velocity"][-1], atol=1e-5)
     s = json.load(open(tmp_path / "res" / rows[0]["folder"] / "summary.json"))
     assert s["resumed_from_time_s"] == pytest.approx(0.0005, rel=1e-3)
+    # The stopping rules may change (nothing left to run here: the same end), the physics may not.
+    again = drop.sweep(str(tmp_path / "res"), cases=cases, progress=False, resume=True,
+                       **{**TINY, "rest_ke_per_grain": 1e-30})
+    assert again[0]["pile_height_mm"] == pytest.approx(rows[0]["pile_height_mm"], abs=1e-9)
     # Another physics or case list is refused, naming the field.
     with pytest.raises(ValueError, match="resume"):
         drop.sweep(str(tmp_path / "res"), cases=cases, progress=False, resume=True, NDAMP=0.5, **TINY)

@@ -54,6 +54,7 @@ PARAMETERS = {
 
 
 _MAX_CHUNK = 2000  # steps per jitted call of the sweep
+_RESUME_MAY_CHANGE = ("max_time", "rest_ke_per_grain")  # stopping rules, not physics
 
 _PLUG_KEYS = ("specimen_diameter", "specimen_height", "dry_density", "size_scale", "n_particles", "prep_time")
 _WET_FIELDS = ("VOL", "contact_angle", "surface_tension")
@@ -263,7 +264,8 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
     Every frame also writes `out/checkpoint.npz` (the complete state of every case, contact history
     included). `resume=True` continues the sweep in `out` from it: the same call with a larger
     `max_time` extends a finished run; after a crash it loses at most one output interval. A
-    resumed sweep must have the same cases, physics and scenario fields (except `max_time`).
+    resumed sweep must have the same cases, physics and scenario fields (except `max_time` and
+    `rest_ke_per_grain`, the stopping rules).
 
     One plug is prepared (at the first saturation's bridge volume); every case starts from it with
     its own VOL (eqs. 14-15 on the plug's porosity and coordination), contact angle and impact
@@ -328,7 +330,8 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
     ckpt_path = os.path.join(out, "checkpoint.npz")
     meta = json.loads(json.dumps({"cases": cases, "VOL": vols, "time_step_s": dt, "dtype": dtype, "seed": seed,
                                   "scale": scale, "params": [p.to_dict() for p in plist],
-                                  "scenario": {k: v for k, v in sv.items() if k != "max_time"}}, default=str))
+                                  "scenario": {k: v for k, v in sv.items() if k not in _RESUME_MAY_CHANGE}},
+                                 default=str))
     t_resume, steps_done = None, 0
     if resume:
         members, config, t_resume, steps_done = _resume(ckpt_path, meta, members, config)
@@ -417,10 +420,11 @@ def _resume(path, meta, members, config):
     if not os.path.exists(path):
         raise ValueError(f"Sweep field 'resume' = True but there is no checkpoint {path}")
     arrays, saved = _checkpoint.load(path)
+    saved["scenario"] = {k: v for k, v in (saved.get("scenario") or {}).items() if k not in _RESUME_MAY_CHANGE}
     for k, v in meta.items():
         if json.dumps(saved.get(k), sort_keys=True) != json.dumps(v, sort_keys=True):
             raise ValueError(f"Sweep field 'resume': the checkpoint {path} has another '{k}' than this call "
-                             f"({saved.get(k)!r} vs {v!r}); only max_time may change")
+                             f"({saved.get(k)!r} vs {v!r}); only {' and '.join(_RESUME_MAY_CHANGE)} may change")
     restored = []
     for m, a in zip(members, arrays):
         st, config = _checkpoint.restore_state(m, a, config)
