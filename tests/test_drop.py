@@ -183,6 +183,10 @@ def test_reduced_scale_trends_follow_the_paper(tmp_path):
     the plate) is compared. Long: one case steps at about 2-3e5 particle-steps/s on the 2-core CPU
     (about 1.5-2.5 h per case of 1.7e6 steps, plus 15 min of plug preparation); GPU work:
     `python -m pytest -m slow tests/test_drop.py -k trends`.
+
+    Expected to FAIL with the present physics at this scale: the plug shatters at h = 25 cm and no
+    grain stays at the centre (results/README.md, drop_reduced); the test states the paper's
+    finding that the model has to reproduce.
     """
     cases = [(0.05, 40.0, 25.0), (0.3, 40.0, 25.0), (0.1, 10.0, 25.0), (0.1, 80.0, 25.0)]
     rows = drop.sweep(str(tmp_path), cases=cases, progress=False, size_scale=1.0, specimen_diameter=5e-3,
