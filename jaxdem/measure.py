@@ -35,8 +35,10 @@ def contiguous_height(position, radius, active=None, centre_radius: float = 1.0e
     """Top [m] of the stack of grains within `centre_radius` [m] of the z axis that reaches down to
     the plate z = 0 without a vertical gap wider than `gap` [m] (default: the smallest grain
     diameter). Grains above such a gap (a cluster in flight after an impact) do not count, so
-    this is the pile height while material is still airborne; for a pile at rest it equals
-    the highest top at the centre.
+    this is the pile height while material is still airborne. A pile at rest usually gives the
+    highest top at the centre, but a bonded dome over a cavity gives 0 (measured: the wet reduced
+    plug dropped from 5 cm rests with its centre 0.3-0.8 mm above the plate): at rest, use
+    `pile_height`.
     """
     x = np.asarray(position, float)
     r = np.asarray(radius, float)

@@ -179,8 +179,7 @@ def test_reduced_scale_trends_follow_the_paper(tmp_path):
     The reduced scale of `results/drop_rest.py`: paper-size grains (size_scale 1) in a 5 mm x
     3 mm plug, 1,367 grains, nc = 5.5, h = 25 cm, run until at rest (at most 0.15 s: the core of
     the frictional plug springs up off the plate at impact and lands again after roughly 0.1 s,
-    so shorter runs measure material in flight). The contiguous pile height (the stack touching
-    the plate) is compared. Long: one case steps at about 2-3e5 particle-steps/s on the 2-core CPU
+    so shorter runs measure material in flight). Long: one case steps at about 2-3e5 particle-steps/s on the 2-core CPU
     (about 1.5-2.5 h per case of 1.7e6 steps, plus 15 min of plug preparation); GPU work:
     `python -m pytest -m slow tests/test_drop.py -k trends`.
 
@@ -193,7 +192,9 @@ def test_reduced_scale_trends_follow_the_paper(tmp_path):
                       specimen_height=3e-3, coordination=5.5, max_time=0.15, output_interval=5e-3,
                       pair_capacity_factor=1.3)
     assert all(r["at_rest"] for r in rows), rows
-    H = {(r["saturation"], r["contact_angle_deg"]): r["pile_height_contiguous_mm"] for r in rows}
+    # At rest nothing is in flight, so the highest top at the centre is the pile height (a
+    # photograph's); the contiguous height would read 0 for a dome over a cavity (seen at h = 5 cm).
+    H = {(r["saturation"], r["contact_angle_deg"]): r["pile_height_mm"] for r in rows}
     assert H[(0.3, 40.0)] > H[(0.05, 40.0)], H
     assert H[(0.1, 10.0)] > H[(0.1, 80.0)], H
 
