@@ -197,7 +197,7 @@ def main(argv=None):
         truth = np.array([TRUTH_[k] for k in model.names])
         y = model.evaluate(truth)
         meas = dict(zip(target, y.mean(0).tolist()))
-        res.update({"truth": TRUTH, "measurements": meas, "measurement_members": y.tolist(), "sigma": sigma,
+        res.update({"truth": TRUTH_, "measurements": meas, "measurement_members": y.tolist(), "sigma": sigma,
                     "scale": scale, "seeds": list(seeds)})
         for q in (int(i) for i in a.starts.split(",")):
             s = fit(model, meas, sigma, STARTS[q], os.path.join(a.out, f"synthetic_start{q}{a.tag}.json"), a.max_iter,
