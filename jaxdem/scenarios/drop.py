@@ -417,8 +417,6 @@ def _resume(path, meta, members, config):
     """Members restored from the checkpoint `path` of the same sweep; (members, config, time [s], steps done)."""
     from ..batch import harmonise
 
-    if not os.path.exists(path):
-        raise ValueError(f"Sweep field 'resume' = True but there is no checkpoint {path}")
     arrays, saved = _checkpoint.load(path)
     saved["scenario"] = {k: v for k, v in (saved.get("scenario") or {}).items() if k not in _RESUME_MAY_CHANGE}
     for k, v in meta.items():
