@@ -82,13 +82,22 @@ def test_resume_from_checkpoint_continues_the_same_run(tmp_path):
         drop.sweep(str(tmp_path / "res"), cases=cases, progress=False, resume=True, NDAMP=0.5, **TINY)
     with pytest.raises(ValueError, match="resume"):
         drop.sweep(str(tmp_path / "nothing"), cases=cases, progress=False, resume=True, **TINY)
-    # run_drop resumes too (its trajectory lives at the top of its folder).
+
+
+@pytest.mark.slow
+def test_run_drop_resumes(tmp_path):
+    """run_drop's trajectory lives at the top of its folder; resume puts it back into the case
+    folder and continues it: the same end as one uninterrupted run. (Slow set only to keep the
+    default suite under 15 min; about 30 s.)"""
+    from jaxdem.io import read_trajectory
     one = {**TINY, "saturation": 0.02, "drop_height_cm": 25.0}
+    ref = drop.run_drop(str(tmp_path / "ref"), progress=False, **one)
     drop.run_drop(str(tmp_path / "one"), progress=False, **{**one, "max_time": 0.0005})
     s1 = drop.run_drop(str(tmp_path / "one"), progress=False, resume=True, **one)
     c = read_trajectory(str(tmp_path / "one" / "trajectory.h5"))
-    a = read_trajectory(str(tmp_path / "ref" / ref[0]["folder"] / "trajectory.h5"))
-    assert c["time"][-1] == pytest.approx(a["time"][-1], rel=1e-6) and s1["simulated_time_s"] == pytest.approx(0.001, rel=1e-3)
+    a = read_trajectory(str(tmp_path / "ref" / "trajectory.h5"))
+    assert c["time"][-1] == pytest.approx(a["time"][-1], rel=1e-6)
+    assert s1["simulated_time_s"] == pytest.approx(ref["simulated_time_s"], rel=1e-6)
     np.testing.assert_allclose(c["position"][-1], a["position"][-1], atol=1e-8)
 
 
