@@ -6,7 +6,8 @@ more per case than a batch sharing the largest case's cutoff. Frames (and the ch
 Usage: python results/drop_rest.py OUT S:THETA_DEG:H_CM [max_time_s (0.12)] [rest_ke_per_grain_J (1e-12)]
        [NAME=VALUE ...] [resume]
 NAME=VALUE: any other scenario or physical parameter of drop.sweep (e.g. capillary_walls=1,
-fricr=0.3); `resume`: continue OUT from its checkpoint (e.g. with a larger max_time).
+fricr=0.3); prep.NAME=VALUE: physics of the plug preparation only (prep.fricr=0.1 keeps the cached
+plug for an impact at fricr=0.3); `resume`: continue OUT from its checkpoint (e.g. with a larger max_time).
 """
 import sys
 
@@ -15,6 +16,10 @@ from jaxdem.scenarios import drop
 args = [a for a in sys.argv[1:] if "=" not in a and a != "resume"]
 extra = {a.split("=")[0]: float(a.split("=")[1]) for a in sys.argv[1:] if "=" in a}
 extra = {k: int(v) if k in ("capillary_walls", "capillary_on_contact") else v for k, v in extra.items()}
+prep = {k[5:]: v for k, v in extra.items() if k.startswith("prep.")}
+extra = {k: v for k, v in extra.items() if not k.startswith("prep.")}
+if prep:
+    extra["prep_physics"] = prep
 out = args[0]
 case = tuple(float(v) for v in args[1].split(":"))
 max_time = float(args[2]) if len(args) > 2 else 0.12
