@@ -4,6 +4,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from jaxdem import neighbors, simulate
 from jaxdem.params import make_params
@@ -34,6 +35,7 @@ def test_pair_list_matches_brute_force():
     assert np.all(np.diff(keys) >= 0)
 
 
+@pytest.mark.slow  # default-suite budget; test_pair_list_matches_brute_force stays in the default set
 def test_rebuilt_list_matches_brute_force_after_motion():
     from jaxdem.scenarios import column
     state, config, p, _ = column.build("small", n_particles=300, drop_velocity=1.0)

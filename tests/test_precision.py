@@ -2,6 +2,7 @@
 
 import jax
 import numpy as np
+import pytest
 
 from jaxdem import simulate
 from jaxdem.scenarios import column
@@ -13,6 +14,7 @@ def _run(dtype):
     return np.asarray(s.position, float), np.asarray(s.velocity, float)
 
 
+@pytest.mark.slow  # default-suite budget (CI 905 s of 900 at the fourth session)
 def test_float32_and_float64_agree_on_short_run():
     # 120 grains poured at 0.5 m/s onto the plate (collisions from the first steps).
     x32, v32 = _run("float32")
