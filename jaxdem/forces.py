@@ -104,13 +104,16 @@ def compute_forces(state, params, config, dt) -> ForceResult:
         wcap = wintact = None
         if config.capillary and getattr(config, "capillary_walls", False):
             # Sphere-plane bridges (R = 2 r, the grain's share of eq. 13): spec PHYSICS 3 option.
-            def wcap(g):
+            def _wall_capillary(g):
                 return _cap.capillary_force_wall(-g.overlap, rw, surface_tension=params.surface_tension,
                                                  contact_angle=params.contact_angle, vol=params.VOL, law=law)
 
+            wcap = _wall_capillary
             if on_contact:
-                def wintact(g):
+                def _wall_bridge_intact(g):
                     return -g.overlap <= _cap.wall_rupture_distance(rw, params.VOL, params.contact_angle)
+
+                wintact = _wall_bridge_intact
         wres = evaluate(wg, wmix, state.wall_history, dt, rolling=config.rolling, valid=wvalid,
                         capillary_fn=wcap, capillary_intact_fn=wintact)
         acc = acc + jax.ops.segment_sum(jnp.concatenate([wres.force, wres.torque1], 1), pp, N,
