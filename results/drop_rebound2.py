@@ -26,7 +26,7 @@ from jaxdem.params import make_params
 from jaxdem.scenarios import drop
 
 out = sys.argv[1]
-common = dict(size_scale=1.0, specimen_diameter=5e-3, specimen_height=3e-3, coordination=5.5, max_time=0.002,
+common = dict(**drop.REDUCED_PLUG, bond_time=0.0, max_time=0.002,
               output_interval=2.5e-4, pair_capacity_factor=1.3, progress=False)
 defaults = make_params()
 variants = {

@@ -24,7 +24,7 @@ main += [(0.1, a, h) for h in (25.0, 75.0) for a in (10.0, 80.0)]
 rest = [(s, 40.0, h) for h in (25.0, 75.0) for s in (0.025, 0.2)]
 rest += [(0.1, a, h) for h in (25.0, 75.0) for a in (50.0, 60.0)]
 cases = {"main": main, "rest": rest, "all": drop.table5_cases(), "h25": [c for c in main if c[2] == 25.0]}[which]
-rows = drop.sweep(out, cases=cases, size_scale=1.0, specimen_diameter=5e-3, specimen_height=3e-3,
-                  coordination=5.5, max_time=max_time, output_interval=1e-3, pair_capacity_factor=factor)
+rows = drop.sweep(out, cases=cases, **drop.REDUCED_PLUG, max_time=max_time, output_interval=1e-3,
+                  pair_capacity_factor=factor)
 for r in rows:
     print(r)

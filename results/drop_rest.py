@@ -8,6 +8,8 @@ Usage: python results/drop_rest.py OUT S:THETA_DEG:H_CM [max_time_s (0.12)] [res
 NAME=VALUE: any other scenario or physical parameter of drop.sweep (e.g. capillary_walls=1,
 fricr=0.3); prep.NAME=VALUE: physics of the plug preparation only (prep.fricr=0.1 keeps the cached
 plug for an impact at fricr=0.3); `resume`: continue OUT from its checkpoint (e.g. with a larger max_time).
+The plug first bonds in its ring for the scenario's bond_time (5 ms); the runs recorded before the
+fifth session switched the bridges on at the impact: bond_time=0 reproduces them.
 """
 import sys
 
@@ -24,8 +26,7 @@ out = args[0]
 case = tuple(float(v) for v in args[1].split(":"))
 max_time = float(args[2]) if len(args) > 2 else 0.12
 rest = float(args[3]) if len(args) > 3 else 1e-12
-rows = drop.sweep(out, cases=[case], **{**dict(size_scale=1.0, specimen_diameter=5e-3, specimen_height=3e-3,
-                  coordination=5.5, output_interval=5e-3, pair_capacity_factor=1.3), **extra},
+rows = drop.sweep(out, cases=[case], **{**drop.REDUCED_PLUG, "output_interval": 5e-3, "pair_capacity_factor": 1.3, **extra},
                   max_time=max_time, rest_ke_per_grain=rest, resume="resume" in sys.argv[1:])
 for r in rows:
     print(r, flush=True)

@@ -9,7 +9,8 @@ import pytest
 
 from jaxdem.scenarios import drop
 
-TINY = dict(n_particles=60, prep_time=0.002, max_time=0.001, output_interval=0.0005, coordination=5.5)
+# bond_time 0: the bridges switch on at impact (the bonding phase has its own test).
+TINY = dict(n_particles=60, prep_time=0.002, max_time=0.001, output_interval=0.0005, coordination=5.5, bond_time=0.0)
 
 
 def test_batched_sweep_matches_single_runs(tmp_path):
@@ -38,6 +39,7 @@ def test_batched_sweep_matches_single_runs(tmp_path):
     assert os.path.getsize(tmp_path / "one" / "top_view.png") > 1000
 
 
+@pytest.mark.slow  # default-suite budget (CI 905 s of 900 at the fourth session)
 def test_prep_physics_prepares_with_other_physics_than_the_impact(tmp_path):
     """`prep_physics` changes only the dry preparation: an impact at NDAMP 0.9 reuses the plug
     prepared at the default NDAMP, and the summary says which physics did what."""
@@ -51,6 +53,44 @@ def test_prep_physics_prepares_with_other_physics_than_the_impact(tmp_path):
     # Without prep_physics an NDAMP change is another plug (a cache miss).
     rows = drop.sweep(str(tmp_path / "c"), cases=[(0.05, 40.0, 25.0)], progress=False, NDAMP=0.9, **TINY)
     assert "from_cache" not in json.load(open(tmp_path / "c" / rows[0]["folder"] / "summary.json"))["plug_preparation"]
+
+
+def test_bonding_in_the_ring_pulls_grains_into_contact(tmp_path):
+    """`bond_time`: the plug first rests in its ring with its bridges on. The bridges pull grains
+    into contact (coordination rises above the dry plug's) and the summary reports it. (Bonding
+    also ends once at rest, by the run's rest_ke_per_grain: host_loop's stop rule.)"""
+    rows = drop.sweep(str(tmp_path / "one"), cases=[(0.05, 40.0, 25.0)], progress=False, **{**TINY, "bond_time": 0.003})
+    plug = json.load(open(tmp_path / "one" / "table.json"))["plug"]
+    (b,) = plug["bonding"]
+    dt = json.load(open(tmp_path / "one" / rows[0]["folder"] / "summary.json"))["time_step_s"]
+    assert b["bond_steps"] == math.ceil(0.003 / dt)
+    assert b["kinetic_energy_after_bond_J"] > 0
+    assert b["coordination_number_after_bond"] > plug["coordination_number_measured"] + 0.5
+    assert rows[0]["pile_height_mm"] > 0
+    with pytest.raises(ValueError, match="bond_time"):
+        drop.sweep(str(tmp_path / "bad"), cases=[(0.05, 40.0, 25.0)], progress=False,
+                   **{**TINY, "prep_time": 1.0, "bond_time": -1.0})
+
+
+@pytest.mark.slow
+def test_bonded_batch_matches_bonded_single_runs(tmp_path):
+    """Each case of a batch bonds with its own VOL and angle; a bonded case in a batch is the
+    bonded single run."""
+    from jaxdem.io import read_trajectory
+    # The single case has the batch's largest VOL and angle: the same interaction range.
+    cases = [(0.02, 10.0, 25.0), (0.05, 40.0, 25.0)]
+    rows = drop.sweep(str(tmp_path / "sw"), cases=cases, progress=False, **{**TINY, "bond_time": 0.002})
+    single = drop.sweep(str(tmp_path / "one"), cases=cases[1:], progress=False, **{**TINY, "bond_time": 0.002})
+    a = read_trajectory(str(tmp_path / "one" / single[0]["folder"] / "trajectory.h5"))["position"]
+    b = read_trajectory(str(tmp_path / "sw" / rows[1]["folder"] / "trajectory.h5"))["position"]
+    # The bonded plugs agree to well under a micrometre (grains ~0.4 mm): float32 sums in another
+    # pair order (the batch regrows its lists for both members). The 1 ms impact then amplifies
+    # such roundoff ~200x (chaotic), so the end states are not compared here; the impact's
+    # batched-equals-single is test_batched_sweep_matches_single_runs.
+    np.testing.assert_allclose(a[0], b[0], atol=1e-6)
+    # ...while the two cases' bonds really made different plugs.
+    c = read_trajectory(str(tmp_path / "sw" / rows[0]["folder"] / "trajectory.h5"))["position"]
+    assert np.abs(c[0] - b[0]).max() > 1e-5
 
 
 def test_resume_from_checkpoint_continues_the_same_run(tmp_path):
@@ -139,7 +179,7 @@ def test_sweep_sharded_over_two_host_devices(tmp_path):
     code = ("import jax, json; assert len(jax.devices()) == 2\n"
             "from jaxdem.scenarios import drop\n"
             f"rows = drop.sweep({str(tmp_path)!r}, cases=[(0.02, 40, 25), (0.05, 10, 75)], progress=False, n_particles=60, "
-            "prep_time=0.002, max_time=0.0005, output_interval=0.0005, coordination=5.5)\n"
+            "prep_time=0.002, max_time=0.0005, output_interval=0.0005, coordination=5.5, bond_time=0.0)\n"
             "print(json.dumps([r['folder'] for r in rows]))")
     r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                        cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -172,9 +212,10 @@ def test_cli_sweep(tmp_path):
     import subprocess, sys
     r = subprocess.run([sys.executable, "-m", "jaxdem.cli", "sweep", "drop", "--saturation", "0.02,0.05",
                         "--contact-angle-deg", "40", "--height-cm", "25", "--set", "n_particles=60", "--set", "prep_time=0.002",
-                        "--set", "max_time=0.0005", "--set", "coordination=5.5", "--out", str(tmp_path), "--quiet",
-                        # Sphere-plate bridges and bridges formed on contact (whose per-pair flag the
-                        # dry plug's history lacks: it starts at zero at impact) run too.
+                        "--set", "max_time=0.0005", "--set", "coordination=5.5", "--set", "bond_time=0",
+                        "--out", str(tmp_path), "--quiet",
+                        # Sphere-plate bridges and bridges formed on contact (whose per-pair
+                        # flag the dry plug's history lacks: it starts at zero) run too.
                         "--set", "capillary_walls=1", "--set", "capillary_on_contact=1"],
                        capture_output=True, text=True, cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     assert r.returncode == 0, r.stderr[-2000:]
@@ -197,9 +238,8 @@ def test_reduced_scale_trends_follow_the_paper(tmp_path):
     finding that the model has to reproduce.
     """
     cases = [(0.05, 40.0, 25.0), (0.3, 40.0, 25.0), (0.1, 10.0, 25.0), (0.1, 80.0, 25.0)]
-    rows = drop.sweep(str(tmp_path), cases=cases, progress=False, size_scale=1.0, specimen_diameter=5e-3,
-                      specimen_height=3e-3, coordination=5.5, max_time=0.15, output_interval=5e-3,
-                      pair_capacity_factor=1.3)
+    rows = drop.sweep(str(tmp_path), cases=cases, progress=False, **drop.REDUCED_PLUG, max_time=0.15,
+                      output_interval=5e-3, pair_capacity_factor=1.3)
     assert all(r["at_rest"] for r in rows), rows
     # At rest nothing is in flight, so the highest top at the centre is the pile height (a
     # photograph's); the contiguous height would read 0 for a dome over a cavity (seen at h = 5 cm).
@@ -208,6 +248,7 @@ def test_reduced_scale_trends_follow_the_paper(tmp_path):
     assert H[(0.1, 10.0)] > H[(0.1, 80.0)], H
 
 
+@pytest.mark.slow  # default-suite budget (CI 905 s of 900 at the fourth session)
 def test_batched_overflow_regrows_and_matches_single_run():
     import dataclasses
     import jax.numpy as jnp

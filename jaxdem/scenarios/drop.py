@@ -50,8 +50,17 @@ PARAMETERS = {
                                      "spec PHYSICS 3 option); 0 = grain-grain only, as LS-DYNA"),
     "capillary_on_contact": ScenarioParam(0, 0, "-", "1 = a bridge forms only on contact and lasts to rupture; "
                                           "0 = exists whenever the gap is below d_crit, as LS-DYNA"),
+    "bond_time": ScenarioParam(0.005, 0.005, "s", "longest time the dry-settled plug rests in its ring on the plate "
+                               "with its bridges on (each case's S and theta) before the ring is removed and the "
+                               "impact starts (earlier once at rest: rest_ke_per_grain); 0 = the bridges are "
+                               "switched on at the impact"),
 }
 
+
+# The reduced plug of the results/ studies and the slow trend test: the paper's grains (wet trends
+# need them: cohesion against inertia falls as 1/size_scale^2) in a 5 mm x 3 mm ring, 1,367 grains,
+# nc of eq. (15) given as the paper's 5.5.
+REDUCED_PLUG = dict(size_scale=1.0, specimen_diameter=5e-3, specimen_height=3e-3, coordination=5.5)
 
 _MAX_CHUNK = 2000  # steps per jitted call of the sweep
 _RESUME_MAY_CHANGE = ("max_time", "rest_ke_per_grain")  # stopping rules, not physics
@@ -90,8 +99,9 @@ def prepare_plug(sv, params, dtype="float32", seed=0, progress=True, cache=True)
 
     The paper prepares its specimens at a controlled dry density (1410 kg/m^3, e = 0.88) before
     wetting them; poured with bridges already active, grains stick on first touch and the plug
-    stays far looser (e near 3 measured at small scale), so the bridges are switched on only at
-    the impact state, where VOL follows from this plug's porosity (eqs. 14-15).
+    stays far looser (e near 3 measured at small scale), so the plug is settled dry and the
+    bridges are switched on afterwards (VOL from this dry plug's porosity, eqs. 14-15): in the
+    ring for `bond_time` (`_bond`, the spec's "capillary-bonded plug at rest"), or at the impact.
 
     The plug depends on the specimen fields, the dry physics, the seed and dtype, not on S, theta
     or h: it is cached in $JAXDEM_CACHE (default ~/.cache/jaxdem), so the cases of a sweep, later
@@ -171,6 +181,67 @@ def _impact_state(plug: Plug, params_max, sv, dtype):
     hist = remap_history(plug.pairs, state.pairs, {k: jnp.asarray(v) for k, v in plug.history.items()}, state.n)
     # Fields the dry plug had no use for (the on-contact bridge flag) start from zero.
     return state.replace(pair_history={**state.pair_history, **hist}), config
+
+
+def _bond(plug: Plug, sv, p_max, plist, dtype, progress, pair_capacity_factor) -> list[Plug]:
+    """Each case's plug after `bond_time` at rest in its ring on the plate with its bridges on.
+
+    The dry plug is loose (its grains mostly sit within d_crit of their neighbours, not on them);
+    at rest with bridges the grains are pulled into contact, and the contacts carry the capillary
+    preload on which friction acts. The cases run as one batch (their own VOL and theta, `plist`).
+    """
+    from ..neighbors import allocate
+
+    x, r = np.asarray(plug.position, float), np.asarray(plug.radius, float)
+    R = 0.5 * sv["specimen_diameter"]
+    top = float(x[:, 2].max()) + 4 * float(r.max())
+    walls = make_walls(planes=[dict(point=(0, 0, 0), normal=(0, 0, 1))],
+                       cylinders=[dict(base=(0, 0, 0), axis=(0, 0, 1), radius=R, length=top)])
+    m = 1.1 * R
+    state, config = make_state(x, r, walls=walls, box_lo=(-m, -m, -2 * float(r.max())), box_hi=(m, m, top),
+                               dtype=dtype, capillary=True, params=p_max,
+                               capillary_on_contact=bool(sv["capillary_on_contact"]))
+    hist = remap_history(plug.pairs, state.pairs, {k: jnp.asarray(v) for k, v in plug.history.items()}, state.n)
+    state = state.replace(pair_history={**state.pair_history, **hist})
+    spec = dataclasses.replace(config.neighbors, pair_capacity=int(config.neighbors.pair_capacity * pair_capacity_factor))
+    pairs, spec = allocate(state.position, state.radius, state.active, spec, walls=state.walls)
+    state = state.replace(pairs=pairs, pair_history=remap_history(state.pairs, pairs, state.pair_history, state.n))
+    config = dataclasses.replace(config, neighbors=spec)
+    steps = int(math.ceil(sv["bond_time"] / float(plist[0].dt)))
+    clock = Clock()
+    states = _shard(_stack([state] * len(plist)), len(plist))
+    params_b = _shard(_stack(plist), len(plist))
+    ke_b = jax.jit(jax.vmap(kinetic_energy))
+    rest = sv["rest_ke_per_grain"] * state.n
+    states, config, info = run_batched(states, params_b, config, steps, chunk=_MAX_CHUNK,
+                                       progress=progress, label="drop: bonding in the ring",
+                                       stop_when=lambda b: bool(np.all(np.asarray(ke_b(b, params_b)) < rest)))
+    out = []
+    for k, p in enumerate(plist):
+        mk = _member(states, k)
+        xs, rs = np.asarray(mk.position, float), np.asarray(mk.radius, float)
+        pi, pj = np.asarray(mk.pairs.i), np.asarray(mk.pairs.j)
+        touching = measure.coordination_number(xs, rs, pi, pj)
+        info_k = {**plug.info, "bond_steps": info["steps"], "bond_wall_time_s": clock.elapsed(),
+                  "kinetic_energy_after_bond_J": float(kinetic_energy(mk, p)),
+                  "coordination_number_after_bond": touching,
+                  "plug_height_after_bond_mm": measure.column_height(xs, rs) * 1e3}
+        out.append(Plug(xs, rs, pi, pj, {k2: np.asarray(v) for k2, v in mk.pair_history.items()}, info_k))
+    return out
+
+
+def _impact_member(plug: Plug, p_max, sv, dtype, pair_capacity_factor):
+    """The impact state of `plug` (at rest) with its neighbour list allocated at the sweep's capacity."""
+    from ..contact.model import zero_history
+    from ..neighbors import allocate
+
+    state0, config = _impact_state(plug, p_max, sv, dtype)
+    spec = dataclasses.replace(config.neighbors, pair_capacity=int(config.neighbors.pair_capacity * pair_capacity_factor))
+    pairs, spec = allocate(state0.position, state0.radius, state0.active, spec, walls=state0.walls)
+    hist = remap_history(state0.pairs, pairs, state0.pair_history, state0.n)
+    state0 = state0.replace(pairs=pairs, pair_history=hist,
+                            wall_history=zero_history((spec.wall_capacity,), state0.position.dtype))
+    return state0, dataclasses.replace(config, neighbors=spec)
 
 
 def _impact_speed(h_cm):
@@ -267,10 +338,11 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
     resumed sweep must have the same cases, physics and scenario fields (except `max_time` and
     `rest_ke_per_grain`, the stopping rules).
 
-    One plug is prepared (at the first saturation's bridge volume); every case starts from it with
-    its own VOL (eqs. 14-15 on the plug's porosity and coordination), contact angle and impact
-    speed. Writes `out/table.csv`, `out/table.json` and one folder per case (summary.json,
-    trajectory.h5, top_view.png). Returns the table rows.
+    One dry plug is prepared; every case starts from it with its own VOL (eqs. 14-15 on the plug's
+    porosity and coordination), contact angle and impact speed, and first rests `bond_time` in
+    the ring with its bridges on (all cases as one batch; the table's `plug.bonding` reports each
+    case's coordination and kinetic energy after it). Writes `out/table.csv`, `out/table.json` and
+    one folder per case (summary.json, trajectory.h5, top_view.png). Returns the table rows.
     """
     clock = Clock()
     if cases is not None:
@@ -292,6 +364,8 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
     for name in ("capillary_walls", "capillary_on_contact"):
         if sv[name] not in (0, 1):
             raise ValueError(f"Scenario parameter '{name}' = {sv[name]} [-] must be 0 or 1")
+    if not sv["bond_time"] >= 0:
+        raise ValueError(f"Scenario parameter 'bond_time' = {sv['bond_time']} [s] must be >= 0")
     if resume and not os.path.exists(os.path.join(out, "checkpoint.npz")):
         raise ValueError(f"Sweep field 'resume' = True but there is no checkpoint {os.path.join(out, 'checkpoint.npz')}")
     dt_ = jnp.float32 if dtype == "float32" else jnp.float64
@@ -309,24 +383,23 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
             raise ValueError(f"Saturation {s} gives VOL = {v:.3g}, outside (0, 1] (eq. 13)")
         _impact_speed(h)
     p_max = base.replace(VOL=max(vols), contact_angle=math.radians(max(a for _, a, _ in cases)))
-    state0, config = _impact_state(plug, p_max, sv, dtype)
-    spec = dataclasses.replace(config.neighbors, pair_capacity=int(config.neighbors.pair_capacity * pair_capacity_factor))
-    from ..neighbors import allocate
-    pairs, spec = allocate(state0.position, state0.radius, state0.active, spec, walls=state0.walls)
-    hist = remap_history(state0.pairs, pairs, state0.pair_history, state0.n)
-    from ..contact.model import zero_history
-    state0 = state0.replace(pairs=pairs, pair_history=hist,
-                            wall_history=zero_history((spec.wall_capacity,), dt_))
-    config = dataclasses.replace(config, neighbors=spec)
-    members, plist = [], []
-    for (s, a, h), v in zip(cases, vols):
-        vz = -_impact_speed(h)
-        members.append(state0.replace(velocity=jnp.zeros_like(state0.velocity).at[:, 2].set(vz)))
-        p = resolve_params(base.replace(VOL=v, contact_angle=math.radians(a)), state0.radius)
-        check_range(state0, p, config)
-        plist.append(p)
+    plist = [resolve_params(base.replace(VOL=v, contact_angle=math.radians(a)), plug.radius)
+             for (s, a, h), v in zip(cases, vols)]
     dt = min(float(p.dt) for p in plist)
     plist = [p.replace(dt=dt) for p in plist]
+    bonded = sv["bond_time"] > 0 and not resume  # a resumed sweep restores its bonded states
+    plugs = _bond(plug, sv, p_max, plist, dtype, progress, pair_capacity_factor) if bonded else [plug] * len(cases)
+    if bonded:
+        stats["bonding"] = [{k: v for k, v in pl.info.items() if "bond" in k} for pl in plugs]
+    members = []
+    for k, (pl, p, (s, a, h)) in enumerate(zip(plugs, plist, cases)):
+        if bonded or k == 0:  # unbonded, the cases share one plug and differ in velocity only
+            state0, config = _impact_member(pl, p_max, sv, dtype, pair_capacity_factor)
+        check_range(state0, p, config)
+        members.append(state0.replace(velocity=jnp.zeros_like(state0.velocity).at[:, 2].set(-_impact_speed(h))))
+    if bonded and len(members) > 1:
+        from ..batch import harmonise
+        members, config = harmonise(members, config, 1.0, 1.0)
     ckpt_path = os.path.join(out, "checkpoint.npz")
     meta = json.loads(json.dumps({"cases": cases, "VOL": vols, "time_step_s": dt, "dtype": dtype, "seed": seed,
                                   "scale": scale, "params": [p.to_dict() for p in plist],
