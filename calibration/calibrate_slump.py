@@ -158,7 +158,8 @@ def main(argv=None):
                     help="optimiser direction: the loss gradient (adam) or Levenberg-Marquardt steps (sgd)")
     ap.add_argument("--lm-damping", type=float, default=0.1, help="Levenberg-Marquardt damping (gauss_newton)")
     ap.add_argument("--truth", default=None, help="synthetic truth, e.g. fricr=0.1,fricd=0.3 (default %s)" % TRUTH)
-    ap.add_argument("--tag", default="", help="suffix of the synthetic result files (keeps earlier runs)")
+    ap.add_argument("--tag", default="", help="suffix of the result files of every stage (summary{tag}.json, "
+                    "synthetic_*{tag}.json, grid_baseline{tag}.json): keeps earlier runs")
     a = ap.parse_args(argv)
     truth_d = dict(TRUTH)
     if a.truth:
@@ -185,7 +186,7 @@ def main(argv=None):
     if "study" in stages:
         study(model, a.out)
     if "real" in stages:
-        s = fit(model, target, sigma, PAPER, os.path.join(a.out, "summary.json"), a.max_iter,
+        s = fit(model, target, sigma, PAPER, os.path.join(a.out, f"summary{a.tag}.json"), a.max_iter,
                 {"scale": scale, "seeds": list(seeds), "stage": "real fit to the paper's target (reduced scale)",
                  "paper_hand_calibration": {"fricr": 0.1, "fricd": 0.3, "ls_dyna_H_mm": 7.2, "ls_dyna_angle_deg": 23.1}},
                 **fkw)
@@ -214,9 +215,9 @@ def main(argv=None):
     if "grid" in stages:
         budget = a.budget
         if not budget:
-            real = os.path.join(a.out, "summary.json")
+            real = os.path.join(a.out, f"summary{a.tag}.json")
             budget = json.load(open(real))["simulations"] if os.path.exists(real) else 8 * 4 * len(seeds) + len(seeds)
-        g = cal.grid_search(model, target, sigma, BOUNDS, budget, out=os.path.join(a.out, "grid_baseline.json"),
+        g = cal.grid_search(model, target, sigma, BOUNDS, budget, out=os.path.join(a.out, f"grid_baseline{a.tag}.json"),
                             extra={"scale": scale, "seeds": list(seeds)}, log_axes=("fricr", "fricd"))
         print(json.dumps({k: g[k] for k in ("fitted", "achieved", "achieved_loss", "simulations")}), file=sys.stderr)
     print(f"[done] {time.perf_counter() - clock:.0f} s", file=sys.stderr)
