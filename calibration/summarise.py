@@ -56,14 +56,14 @@ def main(argv=None):
     rep = {}
     for name in sorted(glob.glob(os.path.join(R, "synthetic_start*.json"))):
         rep[os.path.basename(name)[:-5]] = fit_row(json.load(open(name)))
-    for name in ("summary.json", "run1/summary.json"):
-        p = os.path.join(R, name)
+    reals = sorted(glob.glob(os.path.join(R, "summary*.json"))) + [os.path.join(R, "run1", "summary.json")]
+    for p in reals:
         if os.path.exists(p):
-            rep["real:" + name] = fit_row(json.load(open(p)))
-    p = os.path.join(R, "grid_baseline.json")
-    if os.path.exists(p):
+            rep["real:" + os.path.relpath(p, R)] = fit_row(json.load(open(p)))
+    for p in sorted(glob.glob(os.path.join(R, "grid_baseline*.json"))):
         g = json.load(open(p))
-        rep["grid"] = {k: g.get(k) for k in ("method", "fitted", "achieved", "achieved_loss", "simulations", "wall_time_s")}
+        key = "grid" + os.path.basename(p)[len("grid_baseline"):-5]  # grid, grid_gn, ...
+        rep[key] = {k: g.get(k) for k in ("method", "fitted", "achieved", "achieved_loss", "simulations", "wall_time_s")}
     p = os.path.join(R, "synthetic_recovery.json")
     if os.path.exists(p):
         s = json.load(open(p))
