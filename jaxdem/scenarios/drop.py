@@ -119,12 +119,7 @@ def prepare_plug(sv, params, dtype="float32", seed=0, progress=True, cache=True)
     mean_mass = packing.mean_volume("river_sand", sv["size_scale"]) * float(params.density)
     n = sv["n_particles"] or int(round(sv["dry_density"] * math.pi * R * R * H / mean_mass))
     x, r = packing.loose_column(n, R, "river_sand", seed=seed, scale=sv["size_scale"])
-    top = float(x[:, 2].max()) + 4 * float(r.max())
-    walls = make_walls(planes=[dict(point=(0, 0, 0), normal=(0, 0, 1))],
-                       cylinders=[dict(base=(0, 0, 0), axis=(0, 0, 1), radius=R, length=top)])
-    m = 1.1 * R
-    state, config = make_state(x, r, walls=walls, box_lo=(-m, -m, -2 * float(r.max())), box_hi=(m, m, top),
-                               dtype=dtype)
+    state, config = _in_ring(x, r, sv, dtype)
     p = resolve_params(params, r)
     clock = Clock()
     steps = int(math.ceil(sv["prep_time"] / float(p.dt))) if sv["prep_time"] > 0 else 0
@@ -190,23 +185,11 @@ def _bond(plug: Plug, sv, p_max, plist, dtype, progress, pair_capacity_factor) -
     at rest with bridges the grains are pulled into contact, and the contacts carry the capillary
     preload on which friction acts. The cases run as one batch (their own VOL and theta, `plist`).
     """
-    from ..neighbors import allocate
-
-    x, r = np.asarray(plug.position, float), np.asarray(plug.radius, float)
-    R = 0.5 * sv["specimen_diameter"]
-    top = float(x[:, 2].max()) + 4 * float(r.max())
-    walls = make_walls(planes=[dict(point=(0, 0, 0), normal=(0, 0, 1))],
-                       cylinders=[dict(base=(0, 0, 0), axis=(0, 0, 1), radius=R, length=top)])
-    m = 1.1 * R
-    state, config = make_state(x, r, walls=walls, box_lo=(-m, -m, -2 * float(r.max())), box_hi=(m, m, top),
-                               dtype=dtype, capillary=True, params=p_max,
-                               capillary_on_contact=bool(sv["capillary_on_contact"]))
+    state, config = _in_ring(np.asarray(plug.position, float), np.asarray(plug.radius, float), sv, dtype,
+                             capillary=True, params=p_max, capillary_on_contact=bool(sv["capillary_on_contact"]))
     hist = remap_history(plug.pairs, state.pairs, {k: jnp.asarray(v) for k, v in plug.history.items()}, state.n)
-    state = state.replace(pair_history={**state.pair_history, **hist})
-    spec = dataclasses.replace(config.neighbors, pair_capacity=int(config.neighbors.pair_capacity * pair_capacity_factor))
-    pairs, spec = allocate(state.position, state.radius, state.active, spec, walls=state.walls)
-    state = state.replace(pairs=pairs, pair_history=remap_history(state.pairs, pairs, state.pair_history, state.n))
-    config = dataclasses.replace(config, neighbors=spec)
+    state, config = _with_capacity(state.replace(pair_history={**state.pair_history, **hist}), config,
+                                   pair_capacity_factor)
     steps = int(math.ceil(sv["bond_time"] / float(plist[0].dt)))
     clock = Clock()
     states = _shard(_stack([state] * len(plist)), len(plist))
@@ -233,15 +216,31 @@ def _bond(plug: Plug, sv, p_max, plist, dtype, progress, pair_capacity_factor) -
 def _impact_member(plug: Plug, p_max, sv, dtype, pair_capacity_factor):
     """The impact state of `plug` (at rest) with its neighbour list allocated at the sweep's capacity."""
     from ..contact.model import zero_history
+
+    state0, config = _with_capacity(*_impact_state(plug, p_max, sv, dtype), pair_capacity_factor)
+    return state0.replace(wall_history=zero_history((config.neighbors.wall_capacity,), state0.position.dtype)), config
+
+
+def _in_ring(x, r, sv, dtype, **state_kw):
+    """State and config of grains at `x` [m] (n, 3), radii `r` [m] (n,), in the ring on the plate."""
+    R = 0.5 * sv["specimen_diameter"]
+    top = float(x[:, 2].max()) + 4 * float(r.max())
+    walls = make_walls(planes=[dict(point=(0, 0, 0), normal=(0, 0, 1))],
+                       cylinders=[dict(base=(0, 0, 0), axis=(0, 0, 1), radius=R, length=top)])
+    m = 1.1 * R
+    return make_state(x, r, walls=walls, box_lo=(-m, -m, -2 * float(r.max())), box_hi=(m, m, top), dtype=dtype,
+                      **state_kw)
+
+
+def _with_capacity(state, config, pair_capacity_factor):
+    """`state` with its pair list reallocated at `pair_capacity_factor` x the default capacity
+    (history carried by pair key), and the matching config."""
     from ..neighbors import allocate
 
-    state0, config = _impact_state(plug, p_max, sv, dtype)
     spec = dataclasses.replace(config.neighbors, pair_capacity=int(config.neighbors.pair_capacity * pair_capacity_factor))
-    pairs, spec = allocate(state0.position, state0.radius, state0.active, spec, walls=state0.walls)
-    hist = remap_history(state0.pairs, pairs, state0.pair_history, state0.n)
-    state0 = state0.replace(pairs=pairs, pair_history=hist,
-                            wall_history=zero_history((spec.wall_capacity,), state0.position.dtype))
-    return state0, dataclasses.replace(config, neighbors=spec)
+    pairs, spec = allocate(state.position, state.radius, state.active, spec, walls=state.walls)
+    hist = remap_history(state.pairs, pairs, state.pair_history, state.n)
+    return state.replace(pairs=pairs, pair_history=hist), dataclasses.replace(config, neighbors=spec)
 
 
 def _impact_speed(h_cm):
