@@ -10,9 +10,14 @@ import pytest
 def _release_compiled_programs():
     # One process runs hundreds of compilations; freeing each module's executables keeps its
     # memory flat (a long run once crashed inside XLA's CPU compiler after ~160 tests).
-    yield
+    # A module that switches JAX to 64-bit globally (jaxdem.enable_float64, the CLI's float64
+    # runs) must not leave the later modules in it: they would run in a mode a user's 32-bit
+    # session never sees (it showed as int64 -> int32 scatter FutureWarnings in test_drop).
     import jax
 
+    x64 = bool(jax.config.jax_enable_x64)
+    yield
+    jax.config.update("jax_enable_x64", x64)
     jax.clear_caches()
 
 
