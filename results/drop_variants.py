@@ -2,15 +2,15 @@
 
 For each run folder (written by results/drop_rest.py: OUT/table.json or an unfinished OUT with
 its case folder) and each frame at the given times, prints: pile height at the centre (highest
-tops; contiguous stack) in mm and over the plug's (the same estimator at the impact frame), the fraction of the plug's grains within
-0.4 plug radii of the axis (1 mm for the 5 mm plug), the 90th percentile of the grains' radial
-distance over the plug radius, the kinetic energy over that of the first frame (the impact), and, of the grains within 2 plug
-radii of the axis, the lowest grain bottom (above 0: the plug is in the air) and the centre of
-mass height and vertical velocity.
-Plug radius (outermost grain edge) and height are read from the run's first frame, so plugs of any size compare.
+tops; contiguous stack) in mm and over the plug's (the same estimator at the impact frame), the
+fraction of the plug's grains within 0.4 plug radii of the axis (1 mm for the 5 mm plug), the 90th
+percentile of the grains' radial distance over the plug radius, the kinetic energy over that of
+the first frame (the impact), and, of the grains within 2 plug radii of the axis, the lowest grain
+bottom (above 0: the plug is in the air) and the centre of mass height and vertical velocity.
+Plug radius (outermost grain edge) and height are read from the run's first frame, so plugs of
+any size compare.
 Usage: python results/drop_variants.py [--times 5,10,15] LABEL=RUN_DIR [LABEL=RUN_DIR ...]
 """
-import json
 import os
 import sys
 
@@ -43,7 +43,7 @@ for spec in args:
         x0, v0, r0, a0, m0 = frame(0)
         rho0 = np.hypot(x0[:, 0], x0[:, 1])
         R = float(np.max(rho0[a0] + r0[a0]))
-        Hp = measure_pile(x0, r0, a0, 0.12)["pile_height_mm"] * 1e-3  # the plug's own centre height
+        Hp = measure_pile(x0, r0, a0, 0.12)["pile_height_mm"]  # the plug's own centre height [mm]
         ke0 = float(np.sum(0.5 * m0 * np.sum(v0 * v0, axis=1) * a0))
         n = int(a0.sum())
         for t in times:
@@ -60,7 +60,7 @@ for spec in args:
             low = float(np.min(x[near, 2] - r[near])) * 1e3 if near.any() else float("nan")
             zc = float(np.average(x[near, 2], weights=m[near])) * 1e3 if near.any() else float("nan")
             vc = float(np.average(v[near, 2], weights=m[near])) if near.any() else float("nan")
-            print(f"| {label} | {n} | {2 * R * 1e3:.1f} x {Hp * 1e3:.2f} | {t_ms[k]:.1f} | "
+            print(f"| {label} | {n} | {2 * R * 1e3:.1f} x {Hp:.2f} | {t_ms[k]:.1f} | "
                   f"{res['pile_height_mm']:.2f} / {res['pile_height_contiguous_mm']:.2f} | "
-                  f"{res['pile_height_mm'] / (Hp * 1e3):.2f} | {np.sum((rho < 0.4 * R) & act) / n:.3f} | "
+                  f"{res['pile_height_mm'] / Hp:.2f} | {np.sum((rho < 0.4 * R) & act) / n:.3f} | "
                   f"{np.percentile(rho[act], 90) / R:.2f} | {ke / ke0:.2e} | {low:.3f} | {zc:.2f}, {vc:+.3f} |", flush=True)
