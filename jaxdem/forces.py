@@ -75,7 +75,7 @@ def compute_forces(state, params, config, dt) -> ForceResult:
         return -g.overlap <= _cap.rupture_distance(_cap.bridge_volume(r1, r2, params.VOL), params.contact_angle)
 
     cap_fn = capillary if config.capillary else None
-    res = evaluate(geom, mix, state.pair_history, dt, rolling=config.rolling, capillary_fn=cap_fn, valid=valid,
+    res = evaluate(geom, mix, state.pair_history, dt, rolling=config.rolling, rolling_law=getattr(config, "rolling_law", "spring"), capillary_fn=cap_fn, valid=valid,
                    capillary_intact_fn=intact if on_contact else None)
     ft = jnp.concatenate([jnp.concatenate([res.force, res.torque1], 1), jnp.concatenate([-res.force, res.torque2], 1)])
     acc = jax.ops.segment_sum(ft, jnp.concatenate([ii, jj]), N)
@@ -114,7 +114,7 @@ def compute_forces(state, params, config, dt) -> ForceResult:
                     return -g.overlap <= _cap.wall_rupture_distance(rw, params.VOL, params.contact_angle)
 
                 wintact = _wall_bridge_intact
-        wres = evaluate(wg, wmix, state.wall_history, dt, rolling=config.rolling, valid=wvalid,
+        wres = evaluate(wg, wmix, state.wall_history, dt, rolling=config.rolling, rolling_law=getattr(config, "rolling_law", "spring"), valid=wvalid,
                         capillary_fn=wcap, capillary_intact_fn=wintact)
         acc = acc + jax.ops.segment_sum(jnp.concatenate([wres.force, wres.torque1], 1), pp, N,
                                         indices_are_sorted=True)

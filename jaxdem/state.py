@@ -46,6 +46,9 @@ class Config:
     Attributes:
       neighbors: `jaxdem.neighbors.NeighborSpec` (domain [m], cutoffs [m], capacities).
       rolling: Enable the rolling-resistance slot.
+      rolling_law: "spring" (default: elastic-plastic rolling spring, Ai et al. 2011 type C) or
+        "constant" (constant directional torque with a no-reversal limiter, type A);
+        `contact.rolling`. Walls use the same law.
       rotation: Integrate rotations (False locks them: clean sliding tests).
       capillary: Enable the capillary-bridge slot (Flores-Johnson et al. 2016, eqs. 11-13).
       dtype: 'float32' or 'float64'.
@@ -66,6 +69,7 @@ class Config:
     capillary_law: str = "lsdyna"
     capillary_on_contact: bool = False
     capillary_walls: bool = False
+    rolling_law: str = "spring"
 
 
 @jax.tree_util.register_dataclass
@@ -125,7 +129,7 @@ def make_state(position, radius, *, velocity=None, angular_velocity=None, walls:
                rolling: bool = True, rotation: bool = True, capillary: bool = False,
                dtype: str = "float32", wall_overlap_tolerance: float = 0.05, params=None,
                capillary_law: str = "lsdyna", capillary_on_contact: bool = False,
-               capillary_walls: bool = False) -> tuple[State, Config]:
+               capillary_walls: bool = False, rolling_law: str = "spring") -> tuple[State, Config]:
     """Validate inputs eagerly and build the initial `State` and its `Config`.
 
     Args:
@@ -136,6 +140,7 @@ def make_state(position, radius, *, velocity=None, angular_velocity=None, walls:
       skin: Verlet skin [m] (default 0.25 r_max).
       interaction_range: Largest gap at which a law acts [m] (capillary rupture distance).
       rolling, rotation, capillary: law switches (see `Config`).
+      rolling_law: "spring" (default) or "constant" (see `Config`).
       dtype: 'float32' (default) or 'float64'.
       wall_overlap_tolerance: Largest initial particle-wall overlap allowed, as a fraction of the
         particle radius [-].
@@ -194,7 +199,9 @@ def make_state(position, radius, *, velocity=None, angular_velocity=None, walls:
     if not skin > 0:
         raise ValueError(f"Field 'skin' = {skin} [m] must be > 0")
     from .contact.capillary import check_capillary_law
+    from .contact.rolling import check_rolling_law
     check_capillary_law(capillary_law)
+    check_rolling_law(rolling_law)
     if not capillary:
         for name, val, default in (("capillary_law", capillary_law, "lsdyna"),
                                    ("capillary_on_contact", capillary_on_contact, False),
@@ -235,7 +242,7 @@ def make_state(position, radius, *, velocity=None, angular_velocity=None, walls:
                     f"radius (tolerance {wall_overlap_tolerance}); move it out of the wall before starting")
     config = Config(neighbors=spec, rolling=rolling, rotation=rotation, capillary=capillary, dtype=dtype,
                     capillary_law=capillary_law, capillary_on_contact=bool(capillary_on_contact),
-                    capillary_walls=bool(capillary_walls))
+                    capillary_walls=bool(capillary_walls), rolling_law=rolling_law)
     state = State(
         position=xj, velocity=vj, angular_velocity=wj, radius=rj, active=active, walls=walls,
         pairs=pairs, pair_history=zero_history((spec.pair_capacity,), dt),

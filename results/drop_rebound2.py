@@ -3,7 +3,8 @@ plug of results/drop_reduced.py (S = 0.1, theta = 40 deg, h = 25 cm), one change
 (the plug itself is the cached one, prepared with the default physics: `prep_physics`).
 
 Variants: NDAMP/TDAMP 0.9 and 0.99, dt halved (TSSFAC 0.05), no friction (fric = frics = fricd
-= 0), each friction off alone, no bridges (surface tension 0), contacts 10x stiffer (NORMK 0.1), and "unclipped": the normal dashpot may pull while overlapped (FN = Kn d + Dn d_dot, not
+= 0), each friction off alone, no bridges (surface tension 0), contacts 10x stiffer (NORMK 0.1),
+the constant rolling torque (`rolling_constant_torque`, type A, instead of the rolling spring), and "unclipped": the normal dashpot may pull while overlapped (FN = Kn d + Dn d_dot, not
 clipped at 0; e = exp(-pi zeta / sqrt(1 - zeta^2)) = 0.046 at zeta 0.7). The unclipped law is
 patched into the contact model here, for this diagnosis only.
 
@@ -41,6 +42,7 @@ variants = {
     "no_rolling_friction": dict(fricr=0.0),
     "no_bridges": dict(surface_tension=0.0),
     "normk0.1": dict(NORMK=0.1),
+    "constant_rolling": dict(rolling_constant_torque=1),
 }
 only = sys.argv[2].split(",") if len(sys.argv) > 2 else list(variants)
 
@@ -56,7 +58,7 @@ for name in only:
     kw = dict(variants[name])
     _model.normal_force = unclipped_normal_force if name == "unclipped" else clipped_normal_force
     # The cached plug was prepared with the defaults.
-    prep = {k: float(getattr(defaults, k)) for k in kw}
+    prep = {k: float(getattr(defaults, k)) for k in kw if hasattr(defaults, k)}
     d = os.path.join(out, name)
     rows = drop.sweep(d, cases=[(0.1, 40.0, 25.0)], prep_physics=prep or None, **common, **kw)
     t = read_trajectory(os.path.join(d, rows[0]["folder"], "trajectory.h5"))

@@ -149,9 +149,10 @@ def test_bad_sweep_inputs(tmp_path, kw, field):
         drop.sweep(str(tmp_path), progress=False, **{**TINY, "prep_time": 0.0}, **kw)
 
 
-def test_bad_capillary_switch_fails_before_preparation(tmp_path):
-    with pytest.raises(ValueError, match="capillary_walls"):
-        drop.sweep(str(tmp_path), cases=[(0.05, 40.0, 25.0)], progress=False, capillary_walls=2, **TINY)
+@pytest.mark.parametrize("field", ["capillary_walls", "capillary_on_contact", "rolling_constant_torque"])
+def test_bad_law_switch_fails_before_preparation(tmp_path, field):
+    with pytest.raises(ValueError, match=field):
+        drop.sweep(str(tmp_path), cases=[(0.05, 40.0, 25.0)], progress=False, **{field: 2}, **TINY)
 
 
 def test_cli_resume_errors_name_the_problem(tmp_path, capsys):

@@ -10,7 +10,7 @@ from .geometry import ContactGeometry, sphere_point, sphere_sphere
 from .mixing import ContactMix, mix_particle_particle, mix_particle_wall, sphere_inertia, sphere_mass
 from .model import ContactResult, evaluate, history_spec, zero_history
 from .normal import normal_damping_coefficient, normal_force, normal_stiffness, restitution_coefficient
-from .rolling import rolling_radius, rolling_stiffness, rolling_torque
+from .rolling import ROLLING_LAWS, rolling_radius, rolling_stiffness, rolling_torque, rolling_torque_constant
 from .tangential import rotate_to_tangent_plane, tangential_force
 
 __all__ = [
@@ -21,6 +21,6 @@ __all__ = [
     "ContactMix", "mix_particle_particle", "mix_particle_wall", "sphere_inertia", "sphere_mass",
     "ContactResult", "evaluate", "history_spec", "zero_history",
     "normal_damping_coefficient", "normal_force", "normal_stiffness", "restitution_coefficient",
-    "rolling_radius", "rolling_stiffness", "rolling_torque",
+    "ROLLING_LAWS", "rolling_radius", "rolling_stiffness", "rolling_torque", "rolling_torque_constant",
     "rotate_to_tangent_plane", "tangential_force",
 ]

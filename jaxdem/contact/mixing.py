@@ -37,6 +37,9 @@ class ContactMix:
       ndamp, tdamp: damping ratios [-]. mu_static, mu_dynamic: friction coefficients [-].
       fricr: rolling coefficient [-]. r_roll: rolling radius [m]. kr: rolling stiffness [N m/rad].
       inertia_roll: effective rolling inertia [kg m^2]. rdamp: rolling damping ratio [-].
+      inertia_spin: effective spin inertia of the relative rotation, I1 I2 / (I1 + I2) with
+        I = 2/5 m r^2 (a wall: I1) [kg m^2]; the constant rolling law's limiter uses it (a torque
+        M on body 1 and -M on body 2 changes w1 - w2 by M dt / inertia_spin in one step).
     """
 
     kn: jax.Array
@@ -51,6 +54,7 @@ class ContactMix:
     kr: jax.Array
     inertia_roll: jax.Array
     rdamp: jax.Array
+    inertia_spin: jax.Array
 
 
 def mix_particle_particle(r1, m1, r2, m2, params) -> ContactMix:
@@ -74,6 +78,7 @@ def mix_particle_particle(r1, m1, r2, m2, params) -> ContactMix:
         kr=rolling_stiffness(kn, fricr, rr),
         inertia_roll=i1 * i2 / (i1 + i2),
         rdamp=params.rdamp,
+        inertia_spin=sphere_inertia(m1, r1) * sphere_inertia(m2, r2) / (sphere_inertia(m1, r1) + sphere_inertia(m2, r2)),
     )
 
 
@@ -95,4 +100,5 @@ def mix_particle_wall(r1, m1, params) -> ContactMix:
         kr=rolling_stiffness(kn, fricr, r1),
         inertia_roll=sphere_inertia(m1, r1) + m1 * r1 * r1,
         rdamp=params.rdamp,
+        inertia_spin=sphere_inertia(m1, r1),
     )

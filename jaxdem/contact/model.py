@@ -16,7 +16,7 @@ from .capillary import bridge_flag
 from .geometry import ContactGeometry
 from .mixing import ContactMix
 from .normal import normal_force
-from .rolling import rolling_torque
+from .rolling import rolling_torque, rolling_torque_constant
 from .tangential import tangential_force
 
 __all__ = ["ContactResult", "history_spec", "zero_history", "evaluate"]
@@ -57,12 +57,14 @@ class ContactResult:
 
 
 def evaluate(geom: ContactGeometry, mix: ContactMix, history: dict, dt, *, rolling: bool = True,
-             capillary_fn=None, valid=None, capillary_intact_fn=None) -> ContactResult:
+             capillary_fn=None, valid=None, capillary_intact_fn=None, rolling_law: str = "spring") -> ContactResult:
     """Apply the law slots to one contact (broadcasts over leading axes).
 
     Args:
       geom: `ContactGeometry`. mix: `ContactMix`. history: dict per `history_spec`.
       dt: Time step [s]. rolling: static switch for the rolling slot.
+      rolling_law: "spring" (elastic-plastic, history "rolling") or "constant" (directional
+        torque with a no-reversal limiter; history "rolling" stays zero). See `contact.rolling`.
       capillary_fn: None, or a function (geom) -> attractive force magnitude [N] (the capillary
         slot, which sees the gap and so acts before contact).
       valid: Optional boolean mask (padding slots get exactly zero force and history).
@@ -88,7 +90,12 @@ def evaluate(geom: ContactGeometry, mix: ContactMix, history: dict, dt, *, rolli
     if "bridge" in history:
         new_history["bridge"] = history["bridge"]
     # Slot 3: rolling resistance (eq. 10 with R_roll).
-    if rolling:
+    if rolling and rolling_law == "constant":
+        mr = rolling_torque_constant(geom.w_roll, fn, mix.inertia_spin, mix.fricr, mix.r_roll, dt, in_contact)
+        t1 = t1 + mr
+        t2 = t2 - mr
+        new_history["rolling"] = jnp.zeros_like(history["rolling"])
+    elif rolling:
         mr, theta = rolling_torque(
             history["rolling"], geom.w_roll, n, fn, mix.kr, mix.inertia_roll, mix.rdamp,
             mix.fricr, mix.r_roll, dt, in_contact,

@@ -1,9 +1,16 @@
-"""Rolling resistance: elastic-plastic rolling spring capped at Mr = fricr R_roll FN.
+"""Rolling resistance capped at Mr = fricr R_roll FN: two laws, chosen by `Config.rolling_law`.
 
-Flores-Johnson et al. 2016, eq. (10) with the length the paper's form lacks (spec PHYSICS 2);
-the spring-dashpot-with-cap form is Ai, Chen, Rotter & Ooi 2011 (Powder Technol. 206, 269),
-"type C": it holds a sphere still on a slope up to atan(fricr) without oscillating or reversing
-its spin, which a plain torque -Mr w/|w| cannot do at rest.
+Flores-Johnson et al. 2016, eq. (10) with the length the paper's form lacks (spec PHYSICS 2).
+
+- "spring" (default): the elastic-plastic spring-dashpot of Ai, Chen, Rotter & Ooi 2011 (Powder
+  Technol. 206, 269), "type C" (LIGGGHTS `epsd`): elastic below Mr, so a rolled contact stores
+  energy (at most Mr^2 / (2 k_r)) that it can give back.
+- "constant": Ai et al.'s "type A" constant directional torque -Mr w/|w| (LIGGGHTS `cdt`), purely
+  dissipative, with a limiter: per contact, the torque never exceeds the one that stops the
+  relative rotation in one step (I_spin |w| / dt), so it cannot reverse the spin. On a slope
+  below atan(fricr) a sphere then creeps at a small steady speed of the order of one step of the
+  driving torque (0.2 mm grain at 4 deg, fricr 0.1: 1.3e-3 rad/s, 2.6e-7 m/s at dt = 1.5e-7 s;
+  tests/test_friction.py) instead of standing still: the price of a law without memory.
 """
 
 from __future__ import annotations
@@ -12,7 +19,16 @@ import jax.numpy as jnp
 
 from .tangential import _e, _norm, rotate_to_tangent_plane
 
-__all__ = ["rolling_radius", "rolling_stiffness", "rolling_torque"]
+__all__ = ["ROLLING_LAWS", "check_rolling_law", "rolling_radius", "rolling_stiffness", "rolling_torque",
+           "rolling_torque_constant"]
+
+ROLLING_LAWS = ("spring", "constant")
+
+
+def check_rolling_law(law) -> None:
+    """Raise ValueError unless `law` is one of `ROLLING_LAWS`."""
+    if law not in ROLLING_LAWS:
+        raise ValueError(f"Config field 'rolling_law' = {law!r} must be one of {ROLLING_LAWS}")
 
 
 def rolling_radius(r1, r2):
@@ -54,3 +70,29 @@ def rolling_torque(spring, w_roll, normal, fn, kr, inertia_roll, rdamp, fricr, r
     theta = jnp.where(_e(in_contact & (kr > 0)), theta, 0.0)
     m = jnp.where(_e(in_contact), m, 0.0)
     return m, theta
+
+
+def rolling_torque_constant(w_roll, fn, inertia_spin, fricr, r_roll, dt, in_contact):
+    """Constant directional rolling torque on body 1 [N m] with a no-reversal limiter (type A).
+
+    M = -min(fricr R_roll FN, I_spin |w| / dt) w / |w|  (Ai et al. 2011, eq. 3; the limiter as in
+    the constant-torque models with a moment limiter). No history. The limiter uses the spin
+    inertia, not the rolling inertia about the contact point (I + m r^2): within one explicit step
+    the torque turns the bodies alone, and a cap of I_roll |w| / dt reverses the spin every step
+    (a period-2 chatter, seen on a sphere rolling to a stop).
+
+    Args:
+      w_roll: Relative rolling angular velocity w1 - w2 projected on the tangent plane [rad/s], (..., 3).
+      fn: Clipped normal force [N]. inertia_spin: Effective spin inertia [kg m^2]
+        (`ContactMix.inertia_spin`: I1 I2 / (I1 + I2), I = 2/5 m r^2).
+      fricr: Rolling coefficient [-]. r_roll: Rolling radius [m]. dt: Time step [s].
+      in_contact: Boolean (...).
+
+    Returns:
+      Torque on body 1 [N m], (..., 3); body 2 gets the opposite. Zero (and NaN-free in value and
+      derivative) at w = 0.
+    """
+    speed = _norm(w_roll)[..., 0]
+    mag = jnp.minimum(fricr * r_roll * fn, inertia_spin * speed / dt)
+    m = -w_roll * _e(mag / speed)
+    return jnp.where(_e(in_contact), m, 0.0)

@@ -54,6 +54,10 @@ PARAMETERS = {
                                "with its bridges on (each case's S and theta) before the ring is removed and the "
                                "impact starts (earlier once at rest: rest_ke_per_grain); 0 = the bridges are "
                                "switched on at the impact"),
+    "rolling_constant_torque": ScenarioParam(0, 0, "-", "1 = the constant rolling torque with a no-reversal "
+                                             "limiter (Ai et al. 2011 type A, `Config.rolling_law` 'constant') "
+                                             "in the bonding and the impact; 0 = the elastic-plastic rolling "
+                                             "spring (type C, default). The dry plug is prepared with the spring"),
 }
 
 
@@ -160,6 +164,10 @@ def _vol(sv, stats):
                                stats["specimen_volume_m3"], stats["particle_count"])
 
 
+def _rolling_law(sv) -> str:
+    return "constant" if sv["rolling_constant_torque"] else "spring"
+
+
 def _impact_state(plug: Plug, params_max, sv, dtype):
     """The plug lifted just above a bare plate, every grain at the impact velocity."""
     x = np.asarray(plug.position, float)
@@ -171,7 +179,8 @@ def _impact_state(plug: Plug, params_max, sv, dtype):
     top = float(x[:, 2].max()) + 0.02
     state, config = make_state(x, r, walls=walls, box_lo=(-half, -half, -2 * float(r.max())), box_hi=(half, half, top),
                                dtype=dtype, capillary=True, params=params_max,
-                               capillary_walls=bool(sv["capillary_walls"]), capillary_on_contact=bool(sv["capillary_on_contact"]))
+                               capillary_walls=bool(sv["capillary_walls"]), capillary_on_contact=bool(sv["capillary_on_contact"]),
+                               rolling_law=_rolling_law(sv))
     # Bridges and springs of the plug carry over (same grains, same pairs).
     hist = remap_history(plug.pairs, state.pairs, {k: jnp.asarray(v) for k, v in plug.history.items()}, state.n)
     # Fields the dry plug had no use for (the on-contact bridge flag) start from zero.
@@ -186,7 +195,8 @@ def _bond(plug: Plug, sv, p_max, plist, dtype, progress, pair_capacity_factor) -
     preload on which friction acts. The cases run as one batch (their own VOL and theta, `plist`).
     """
     state, config = _in_ring(np.asarray(plug.position, float), np.asarray(plug.radius, float), sv, dtype,
-                             capillary=True, params=p_max, capillary_on_contact=bool(sv["capillary_on_contact"]))
+                             capillary=True, params=p_max, capillary_on_contact=bool(sv["capillary_on_contact"]),
+                             rolling_law=_rolling_law(sv))
     hist = remap_history(plug.pairs, state.pairs, {k: jnp.asarray(v) for k, v in plug.history.items()}, state.n)
     state, config = _with_capacity(state.replace(pair_history={**state.pair_history, **hist}), config,
                                    pair_capacity_factor)
@@ -360,7 +370,7 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
             raise ValueError(f"Sweep field 'contact_angle_deg' = {a} [deg] must lie in [0, 90)")
     phys, scen = split_overrides(overrides, PARAMETERS)
     sv = resolve(PARAMETERS, scale, {**scen, "saturation": float(saturations[0])})
-    for name in ("capillary_walls", "capillary_on_contact"):
+    for name in ("capillary_walls", "capillary_on_contact", "rolling_constant_torque"):
         if sv[name] not in (0, 1):
             raise ValueError(f"Scenario parameter '{name}' = {sv[name]} [-] must be 0 or 1")
     if not sv["bond_time"] >= 0:
