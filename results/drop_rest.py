@@ -17,7 +17,7 @@ from jaxdem.scenarios import drop
 
 args = [a for a in sys.argv[1:] if "=" not in a and a != "resume"]
 extra = {a.split("=")[0]: float(a.split("=")[1]) for a in sys.argv[1:] if "=" in a}
-extra = {k: int(v) if k in ("capillary_walls", "capillary_on_contact", "rolling_constant_torque") else v
+extra = {k: int(v) if k in ("capillary_walls", "capillary_on_contact", "rolling_constant_torque", "seed") else v
          for k, v in extra.items()}
 prep = {k[5:]: v for k, v in extra.items() if k.startswith("prep.")}
 extra = {k: v for k, v in extra.items() if not k.startswith("prep.")}
