@@ -34,11 +34,12 @@ def test_forward_derivative_matches_central_differences(name, value):
         assert float(der) == pytest.approx(float(fd), rel=1e-3, abs=1e-12)
 
 
-def test_forward_derivative_wrt_fricr_rolling_sphere():
+@pytest.mark.parametrize("law", ["spring", "constant"])
+def test_forward_derivative_wrt_fricr_rolling_sphere(law):
     with jax.enable_x64(True):
         walls, n = incline(10.0)
         R = 2e-4
-        state, config = make_state([n * R * 0.99999], [R], walls=walls, dtype="float64", **BOX)
+        state, config = make_state([n * R * 0.99999], [R], walls=walls, dtype="float64", rolling_law=law, **BOX)
         p = simulate.resolve_params(make_params(jnp.float64, frics=0.9, fricd=0.9), state.radius)
 
         def f(v):
