@@ -65,6 +65,7 @@ def compute_forces(state, params, config, dt) -> ForceResult:
     geom = sphere_sphere(a[:, 0:3], a[:, 3:6], a[:, 6:9], r1, b[:, 0:3], b[:, 3:6], b[:, 6:9], r2)
     mix = mix_particle_particle(r1, a[:, 10], r2, b[:, 10], params)
     law = getattr(config, "capillary_law", "lsdyna")
+    rolling_law = getattr(config, "rolling_law", "spring")
     on_contact = config.capillary and getattr(config, "capillary_on_contact", False)
 
     def capillary(g):
@@ -75,8 +76,8 @@ def compute_forces(state, params, config, dt) -> ForceResult:
         return -g.overlap <= _cap.rupture_distance(_cap.bridge_volume(r1, r2, params.VOL), params.contact_angle)
 
     cap_fn = capillary if config.capillary else None
-    res = evaluate(geom, mix, state.pair_history, dt, rolling=config.rolling, rolling_law=getattr(config, "rolling_law", "spring"), capillary_fn=cap_fn, valid=valid,
-                   capillary_intact_fn=intact if on_contact else None)
+    res = evaluate(geom, mix, state.pair_history, dt, rolling=config.rolling, rolling_law=rolling_law,
+                   capillary_fn=cap_fn, valid=valid, capillary_intact_fn=intact if on_contact else None)
     ft = jnp.concatenate([jnp.concatenate([res.force, res.torque1], 1), jnp.concatenate([-res.force, res.torque2], 1)])
     acc = jax.ops.segment_sum(ft, jnp.concatenate([ii, jj]), N)
     contact = valid & (geom.overlap > 0)
@@ -114,8 +115,8 @@ def compute_forces(state, params, config, dt) -> ForceResult:
                     return -g.overlap <= _cap.wall_rupture_distance(rw, params.VOL, params.contact_angle)
 
                 wintact = _wall_bridge_intact
-        wres = evaluate(wg, wmix, state.wall_history, dt, rolling=config.rolling, rolling_law=getattr(config, "rolling_law", "spring"), valid=wvalid,
-                        capillary_fn=wcap, capillary_intact_fn=wintact)
+        wres = evaluate(wg, wmix, state.wall_history, dt, rolling=config.rolling, rolling_law=rolling_law,
+                        valid=wvalid, capillary_fn=wcap, capillary_intact_fn=wintact)
         acc = acc + jax.ops.segment_sum(jnp.concatenate([wres.force, wres.torque1], 1), pp, N,
                                         indices_are_sorted=True)
         wall_history = wres.history

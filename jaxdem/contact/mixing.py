@@ -61,8 +61,9 @@ def mix_particle_particle(r1, m1, r2, m2, params) -> ContactMix:
     """Mix two particles of the `params` material: radii [m], masses [kg]."""
     k = params.bulk_modulus()
     kn = normal_stiffness(k, r1, k, r2, params.NORMK)
-    i1 = sphere_inertia(m1, r1) + m1 * r1 * r1
-    i2 = sphere_inertia(m2, r2) + m2 * r2 * r2
+    s1, s2 = sphere_inertia(m1, r1), sphere_inertia(m2, r2)
+    i1 = s1 + m1 * r1 * r1
+    i2 = s2 + m2 * r2 * r2
     rr = rolling_radius(r1, r2)
     fricr = jnp.broadcast_to(params.fricr, kn.shape)
     return ContactMix(
@@ -78,7 +79,7 @@ def mix_particle_particle(r1, m1, r2, m2, params) -> ContactMix:
         kr=rolling_stiffness(kn, fricr, rr),
         inertia_roll=i1 * i2 / (i1 + i2),
         rdamp=params.rdamp,
-        inertia_spin=sphere_inertia(m1, r1) * sphere_inertia(m2, r2) / (sphere_inertia(m1, r1) + sphere_inertia(m2, r2)),
+        inertia_spin=s1 * s2 / (s1 + s2),
     )
 
 
