@@ -4,7 +4,8 @@ plug of results/drop_reduced.py (S = 0.1, theta = 40 deg, h = 25 cm), one change
 
 Variants: NDAMP/TDAMP 0.9 and 0.99, dt halved (TSSFAC 0.05), no friction (fric = frics = fricd
 = 0), each friction off alone, no bridges (surface tension 0), contacts 10x stiffer (NORMK 0.1),
-the constant rolling torque (`rolling_constant_torque`, type A, instead of the rolling spring), and "unclipped": the normal dashpot may pull while overlapped (FN = Kn d + Dn d_dot, not
+the constant rolling torque (`rolling_constant_torque`, type A, instead of the rolling spring),
+the plate contact alone critically damped or 10x / 100x softer (patched, see PLATE), and "unclipped": the normal dashpot may pull while overlapped (FN = Kn d + Dn d_dot, not
 clipped at 0; e = exp(-pi zeta / sqrt(1 - zeta^2)) = 0.046 at zeta 0.7). The unclipped law is
 patched into the contact model here, for this diagnosis only.
 
@@ -20,7 +21,11 @@ import sys
 import jax.numpy as jnp
 import numpy as np
 
+import dataclasses
+
+from jaxdem import forces as _forces
 from jaxdem.contact import model as _model
+from jaxdem.contact.mixing import mix_particle_wall as _mix_wall
 from jaxdem.contact.normal import normal_damping_coefficient
 from jaxdem.io import read_trajectory
 from jaxdem.params import make_params
@@ -43,7 +48,15 @@ variants = {
     "no_bridges": dict(surface_tension=0.0),
     "normk0.1": dict(NORMK=0.1),
     "constant_rolling": dict(rolling_constant_torque=1),
+    "plate_critical": {},
+    "plate_soft10": {},
+    "plate_soft100": {},
 }
+# Plate-contact variants (patched, this diagnosis only): LS-DYNA's DES-to-surface coupling has its
+# own damping and penalty scale; here the grain-plate contact gets critical damping (NDAMP = TDAMP
+# = 1 on the plate only) or a 10x / 100x softer normal (and tangential) spring on the plate only.
+PLATE = {"plate_critical": dict(ndamp=1.0, tdamp=1.0), "plate_soft10": dict(stiffness=0.1),
+         "plate_soft100": dict(stiffness=0.01)}
 only = sys.argv[2].split(",") if len(sys.argv) > 2 else list(variants)
 
 
@@ -53,10 +66,25 @@ def unclipped_normal_force(overlap, overlap_rate, kn, meff, ndamp):
 
 
 clipped_normal_force = _model.normal_force
+
+
+def plate_mix(change):
+    def mix(r1, m1, params):
+        m = _mix_wall(r1, m1, params)
+        if "stiffness" in change:
+            f = change["stiffness"]
+            m = dataclasses.replace(m, kn=m.kn * f, kt=m.kt * f, kr=m.kr * f)
+        if "ndamp" in change:
+            m = dataclasses.replace(m, ndamp=jnp.full_like(m.kn, change["ndamp"]), tdamp=jnp.full_like(m.kn, change["tdamp"]))
+        return m
+    return mix
+
+
 res = {}
 for name in only:
     kw = dict(variants[name])
     _model.normal_force = unclipped_normal_force if name == "unclipped" else clipped_normal_force
+    _forces.mix_particle_wall = plate_mix(PLATE[name]) if name in PLATE else _mix_wall
     # The cached plug was prepared with the defaults.
     prep = {k: float(getattr(defaults, k)) for k in kw if hasattr(defaults, k)}
     d = os.path.join(out, name)
