@@ -124,6 +124,25 @@ def test_resume_from_checkpoint_continues_the_same_run(tmp_path):
         drop.sweep(str(tmp_path / "nothing"), cases=cases, progress=False, resume=True, **TINY)
 
 
+def test_resume_reads_a_scenario_key_the_checkpoint_lacks_as_its_default():
+    """A checkpoint written before a scenario switch existed (here: `rolling_constant_torque`,
+    added later) resumes when the call leaves the switch at its default, and is refused, naming
+    the key, when the call changes it."""
+    sv = {k: getattr(p, "small") for k, p in drop.PARAMETERS.items() if k not in drop._RESUME_MAY_CHANGE}
+    meta = {"cases": [[0.1, 40.0, 25.0]], "scale": "small", "scenario": dict(sv)}
+    old = {"cases": [[0.1, 40.0, 25.0]], "scale": "small",
+           "scenario": {k: v for k, v in sv.items() if k != "rolling_constant_torque"}}
+    drop.check_resume_meta(json.loads(json.dumps(old)), json.loads(json.dumps(meta)))
+    changed = {**meta, "scenario": {**sv, "rolling_constant_torque": 1}}
+    with pytest.raises(ValueError, match="rolling_constant_torque"):
+        drop.check_resume_meta(json.loads(json.dumps(old)), json.loads(json.dumps(changed)))
+    # A key present in both but different is refused as before, and so is another case list.
+    with pytest.raises(ValueError, match="bond_time"):
+        drop.check_resume_meta({**old, "scenario": {**old["scenario"], "bond_time": 0.0}}, meta)
+    with pytest.raises(ValueError, match="cases"):
+        drop.check_resume_meta({**old, "cases": [[0.2, 40.0, 25.0]]}, meta)
+
+
 @pytest.mark.slow
 def test_run_drop_resumes(tmp_path):
     """run_drop's trajectory lives at the top of its folder; resume puts it back into the case

@@ -495,16 +495,36 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
     return rows
 
 
+def check_resume_meta(saved: dict, meta: dict, path: str = "checkpoint") -> None:
+    """Refuse to resume a checkpoint whose cases, physics or scenario differ from this call's
+    (`ValueError` naming the field); only the stopping rules `_RESUME_MAY_CHANGE` may change.
+
+    A scenario parameter the checkpoint lacks was added to jaxdem after it was written: the run
+    then behaved as that parameter's default does (new switches default to the old behaviour), so
+    the missing key is read as its default for the checkpoint's scale. A call that sets it to
+    anything else is refused like any other change."""
+    scale = saved.get("scale", meta.get("scale", "small"))
+    scen = dict(saved.get("scenario") or {})
+    for k, p in PARAMETERS.items():
+        if k not in scen and k in (meta.get("scenario") or {}) and scale in ("small", "full"):
+            scen[k] = getattr(p, scale)
+    saved = {**saved, "scenario": {k: v for k, v in scen.items() if k not in _RESUME_MAY_CHANGE}}
+    for k, v in meta.items():
+        if json.dumps(saved.get(k), sort_keys=True) != json.dumps(v, sort_keys=True):
+            diff = ""
+            if isinstance(v, dict) and isinstance(saved.get(k), dict):
+                keys = sorted(kk for kk in set(v) | set(saved[k]) if saved[k].get(kk) != v.get(kk))
+                diff = f" (differs in {', '.join(repr(kk) for kk in keys)})"
+            raise ValueError(f"Sweep field 'resume': the checkpoint {path} has another '{k}' than this call{diff} "
+                             f"({saved.get(k)!r} vs {v!r}); only {' and '.join(_RESUME_MAY_CHANGE)} may change")
+
+
 def _resume(path, meta, members, config):
     """Members restored from the checkpoint `path` of the same sweep; (members, config, time [s], steps done)."""
     from ..batch import harmonise
 
     arrays, saved = _checkpoint.load(path)
-    saved["scenario"] = {k: v for k, v in (saved.get("scenario") or {}).items() if k not in _RESUME_MAY_CHANGE}
-    for k, v in meta.items():
-        if json.dumps(saved.get(k), sort_keys=True) != json.dumps(v, sort_keys=True):
-            raise ValueError(f"Sweep field 'resume': the checkpoint {path} has another '{k}' than this call "
-                             f"({saved.get(k)!r} vs {v!r}); only {' and '.join(_RESUME_MAY_CHANGE)} may change")
+    check_resume_meta(saved, meta, path)
     restored = []
     for m, a in zip(members, arrays):
         st, config = _checkpoint.restore_state(m, a, config)
