@@ -50,3 +50,16 @@ def test_levelling_keeps_pair_history_by_particle_identity():
             assert got[q] == new2old[ni[q]] * 1000.0 + new2old[nj[q]]
             checked += 1
     assert checked > 20
+
+
+def test_rolling_law_switch_reaches_the_lift_config():
+    """`rolling_constant_torque=1` selects the constant rolling torque for the whole slump run,
+    through the levelling and the padding of the calibration columns (a 20 mm fill keeps every
+    grain of this unsettled column); other values are refused before any grain is poured. (The
+    default, "spring", is `Config`'s and is what every other slump test runs.)"""
+    with pytest.raises(ValueError, match="rolling_constant_torque"):
+        slump.build(n_particles=60, rolling_constant_torque=2, progress=False)
+    prep = slump.prepare_columns(seeds=(0,), settle_s=0.0005, n_particles=60, tube_diameter=3.0e-3,
+                                 fill_height=20e-3, prep_time=0.0005, relax_time=0.0002,
+                                 rolling_constant_torque=1, dtype="float32")
+    assert prep.config.rolling_law == "constant" and prep.sv["rolling_constant_torque"] == 1

@@ -38,6 +38,10 @@ PARAMETERS = {
     "plate_size": ScenarioParam(0.06, 0.06, "m", "side of the square plate (domain)"),
     "output_interval": ScenarioParam(5.0e-3, 5.0e-3, "s", "simulated time between trajectory frames"),
     "profile_bin": ScenarioParam(0.5e-3, 0.5e-3, "m", "radial bin width of the surface profile"),
+    "rolling_constant_torque": ScenarioParam(0, 0, "-", "1 = the constant rolling torque with a no-reversal "
+                                             "limiter (Ai et al. 2011 type A, `Config.rolling_law` 'constant') "
+                                             "for the whole run (filling, lift, settling); 0 = the "
+                                             "elastic-plastic rolling spring (type C, default)"),
 }
 
 
@@ -73,6 +77,9 @@ def build(scale="small", seed=0, dtype="float32", progress=True, **overrides):
     sv = resolve(PARAMETERS, scale, scen)
     params = make_physics(phys, jnp.float32 if dtype == "float32" else jnp.float64)
     R, H = 0.5 * sv["tube_diameter"], sv["fill_height"]
+    if sv["rolling_constant_torque"] not in (0, 1):
+        raise ValueError(f"Scenario parameter 'rolling_constant_torque' = {sv['rolling_constant_torque']} [-] "
+                         f"must be 0 or 1")
     if not (R > 0 and H > 0 and sv["lift_speed"] > 0):
         raise ValueError(f"Scenario parameters 'tube_diameter', 'fill_height' [m] and 'lift_speed' [m/s] must be > 0, "
                          f"got {sv['tube_diameter']}, {H}, {sv['lift_speed']}")
@@ -81,7 +88,8 @@ def build(scale="small", seed=0, dtype="float32", progress=True, **overrides):
     rmax = float(r.max())
     top = float(x[:, 2].max()) + 4 * rmax
     half = 0.5 * sv["plate_size"]
-    kw = dict(box_lo=(-half, -half, -2 * rmax), box_hi=(half, half, top + H + 4 * rmax), dtype=dtype)
+    kw = dict(box_lo=(-half, -half, -2 * rmax), box_hi=(half, half, top + H + 4 * rmax), dtype=dtype,
+              rolling_law="constant" if sv["rolling_constant_torque"] else "spring")
     state, config = make_state(x, r, walls=_tube_walls(R, top), **kw)
     params = resolve_params(params, r)
     dt = float(params.dt)
@@ -291,7 +299,8 @@ def prepare_columns(seeds=(0, 1, 2, 3), scale: str = "small", dtype: str = "floa
     n_real = [b[0].n for b in built]
     M = n_pad or max(n_real)
     # One domain (member 0's box; every member's grains lie well inside it) and one static config.
-    box = dict(box_lo=built[0][1].neighbors.box_lo, box_hi=built[0][1].neighbors.box_hi, dtype=dtype)
+    box = dict(box_lo=built[0][1].neighbors.box_lo, box_hi=built[0][1].neighbors.box_hi, dtype=dtype,
+               rolling_law=built[0][1].rolling_law)
     states, configs = [], []
     for st, _, _, _ in built:
         ps, cf = _pad_state(st, M, st.walls, box)
