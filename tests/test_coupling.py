@@ -95,7 +95,11 @@ def _plate_setup(fixed, dtype="float64", v0=-0.3, material=None, gravity=(0.0, 0
     return CoupledState(dem=st, fem=fem.make_fem_state(model)), p, coupling, cfg
 
 
+@pytest.mark.slow
 def test_sphere_bounces_on_stiff_fem_plate_like_on_a_rigid_wall():
+    """(Slow set only to keep the default suite under 15 min, about 16 s; the coupling stays in the
+    default suite through exact momentum conservation, the coupled FD derivatives and the SHPB
+    contract test.)"""
     from jaxdem import simulate
     from jaxdem.coupling import coupled_advance
 
