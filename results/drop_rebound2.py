@@ -3,7 +3,8 @@ plug of results/drop_reduced.py (S = 0.1, theta = 40 deg, h = 25 cm), one change
 (the plug itself is the cached one, prepared with the default physics: `prep_physics`).
 
 Variants: NDAMP/TDAMP 0.9 and 0.99, dt halved (TSSFAC 0.05), no friction (fric = frics = fricd
-= 0), each friction off alone, no bridges (surface tension 0), contacts 10x stiffer (NORMK 0.1),
+= 0), each friction off alone, grain-grain friction 0.3 or 0.15, no bridges (surface tension 0),
+contacts 10x stiffer or softer (NORMK 0.1, 0.001),
 the constant rolling torque (`rolling_constant_torque`, type A, instead of the rolling spring),
 the plate contact alone critically damped or 10x / 100x softer (patched, see PLATE), and "unclipped": the normal dashpot may pull while overlapped (FN = Kn d + Dn d_dot, not
 clipped at 0; e = exp(-pi zeta / sqrt(1 - zeta^2)) = 0.046 at zeta 0.7). The unclipped law is
@@ -51,6 +52,13 @@ variants = {
     "plate_critical": {},
     "plate_soft10": {},
     "plate_soft100": {},
+    # Eighth session: the paper cites fric = 0.6 to Uesugi & Kishida 1986, a sand-on-steel interface
+    # friction, and frics = 0.3 to Karajan 2012; if LS-DYNA's particle-particle friction was 0.3,
+    # the grain-grain Coulomb limit is half ours. Dose-response in the grain-grain friction alone:
+    "grain_fric0.3": dict(fric=0.3),
+    "grain_fric0.15": dict(fric=0.15),
+    # Softer grain contacts (NORMK 10x lower than the default; the 10x stiffer case is normk0.1).
+    "normk0.001": dict(NORMK=0.001),
 }
 # Plate-contact variants (patched, this diagnosis only): LS-DYNA's DES-to-surface coupling has its
 # own damping and penalty scale; here the grain-plate contact gets critical damping (NDAMP = TDAMP
