@@ -9,7 +9,8 @@ the grain count, it is the binding energy per grain, compared with the kinetic e
 that is left after the impact in every h = 25 cm run (12-15 % of 1/2 m v^2, v = 2.21 m/s).
 Rupture distances: Lian et al. dc = (1 + theta/2) V^(1/3) with theta in radians (jaxdem, spec
 PHYSICS 4) and the same formula fed theta = 40 (degrees): a hypothetical implementation slip.
-Usage: python results/capillary_range/bond_energy.py [PLUG.npz] [VOL (0.2035, the bonded run's)]
+Usage: python results/capillary_range/bond_energy.py [PLUG.npz] [VOL (0.2035, the bonded S = 0.1 run's;
+the S = 0.3 runs used 0.6105)]; writes bond_energy_VOL<VOL>.json beside this script.
 """
 import json
 import math
@@ -51,4 +52,5 @@ for k, v in rows.items():
     print(f"{k}: dc {v['rupture_distance_mean_mm']:.3f} mm, {v['bridges_per_grain']:.1f} bridges/grain, "
           f"binding {v['binding_energy_per_grain_J']:.2e} J/grain = {v['binding_over_impact_ke']:.3f} of the impact KE, "
           f"sum F / F0 per grain {v['sum_of_bridge_forces_per_grain_over_F0']:.2f}")
-json.dump(out, open(os.path.join(os.path.dirname(os.path.abspath(__file__)), "bond_energy.json"), "w"), indent=1)
+json.dump(out, open(os.path.join(os.path.dirname(os.path.abspath(__file__)), f"bond_energy_VOL{VOL:.4f}.json"), "w"),
+          indent=1)
