@@ -18,8 +18,6 @@ import os
 import sys
 import time
 
-import numpy as np
-
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
@@ -28,6 +26,7 @@ import jaxdem  # noqa: E402
 jaxdem.enable_float64()
 
 from jaxdem.scenarios import slump  # noqa: E402
+from probe_common import describe, ensemble_point  # noqa: E402
 
 out = sys.argv[1]
 fric = float(sys.argv[2]) if len(sys.argv) > 2 else 0.3
@@ -41,21 +40,8 @@ res = {"fric": fric, "target": target, "sigma": sigma, "preparation_wall_s": tim
        "columns": prep.describe(), "rows": []}
 model = slump.SlumpEnsemble(prep, fixed={"fric": fric})
 for fricr, fricd in points:
-    t1 = time.time()
-    y = model.evaluate(np.array([fricr, fricd]))
-    hard = np.array([[h["pile_height_mm"], h["angle_of_repose_deg"]] for h in model.last_hard])
-    n = len(y)
-    row = {"fric": fric, "fricr": fricr, "fricd": fricd,
-           "H_soft_mm": float(y[:, 0].mean()), "H_soft_se_mm": float(y[:, 0].std(ddof=1) / np.sqrt(n)),
-           "angle_soft_deg": float(y[:, 1].mean()), "angle_soft_se_deg": float(y[:, 1].std(ddof=1) / np.sqrt(n)),
-           "H_hard_mm": float(hard[:, 0].mean()), "angle_hard_deg": float(np.nanmean(hard[:, 1])),
-           "members": y.tolist(), "members_hard": hard.tolist(),
-           "loss": float(((y[:, 0].mean() - target["H_mm"]) / sigma["H_mm"]) ** 2
-                         + ((y[:, 1].mean() - target["angle_deg"]) / sigma["angle_deg"]) ** 2),
-           "wall_s": time.time() - t1}
+    row = ensemble_point(model, fricr, fricd, target, sigma, fric=fric)
     res["rows"].append(row)
-    print(f"fric {fric:.2f} fricr {fricr:.3f} fricd {fricd:.3f}: H {row['H_soft_mm']:.2f} +- {row['H_soft_se_mm']:.2f} mm "
-          f"(hard {row['H_hard_mm']:.2f}), angle {row['angle_soft_deg']:.1f} +- {row['angle_soft_se_deg']:.1f} deg "
-          f"(hard {row['angle_hard_deg']:.1f}), loss {row['loss']:.1f}, {row['wall_s']:.0f} s", flush=True)
+    print(f"fric {fric:.2f} " + describe(row), flush=True)
     with open(out, "w") as f:
         json.dump(res, f, indent=1)

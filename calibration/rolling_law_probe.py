@@ -16,8 +16,6 @@ import os
 import sys
 import time
 
-import numpy as np
-
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
@@ -26,6 +24,7 @@ import jaxdem  # noqa: E402
 jaxdem.enable_float64()
 
 from jaxdem.scenarios import slump  # noqa: E402
+from probe_common import describe, ensemble_point  # noqa: E402
 
 out = sys.argv[1]
 points = [(0.1, 0.3), (0.259, 0.289), (0.171, 0.651), (0.5, 0.65), (1.0, 0.65)]
@@ -39,23 +38,10 @@ res = {"target": target, "sigma": sigma, "preparation_wall_s": time.time() - t0,
 spring_config = prep.config
 for law in ("spring", "constant"):
     for fricr, fricd in points:
-        t1 = time.time()
         prep.config = dataclasses.replace(prep.config, rolling_law=law)
         model = slump.SlumpEnsemble(prep)
-        y = model.evaluate(np.array([fricr, fricd]))
-        hard = np.array([[h["pile_height_mm"], h["angle_of_repose_deg"]] for h in model.last_hard])
-        n = len(y)
-        row = {"rolling_law": law, "fricr": fricr, "fricd": fricd,
-               "H_soft_mm": float(y[:, 0].mean()), "H_soft_se_mm": float(y[:, 0].std(ddof=1) / np.sqrt(n)),
-               "angle_soft_deg": float(y[:, 1].mean()), "angle_soft_se_deg": float(y[:, 1].std(ddof=1) / np.sqrt(n)),
-               "H_hard_mm": float(hard[:, 0].mean()), "angle_hard_deg": float(np.nanmean(hard[:, 1])),
-               "members": y.tolist(), "members_hard": hard.tolist(),
-               "loss": float(((y[:, 0].mean() - target["H_mm"]) / sigma["H_mm"]) ** 2
-                             + ((y[:, 1].mean() - target["angle_deg"]) / sigma["angle_deg"]) ** 2),
-               "wall_s": time.time() - t1}
+        row = ensemble_point(model, fricr, fricd, target, sigma, rolling_law=law)
         res["rows"].append(row)
-        print(f"{law:8s} fricr {fricr:.3f} fricd {fricd:.3f}: H {row['H_soft_mm']:.2f} +- {row['H_soft_se_mm']:.2f} mm "
-              f"(hard {row['H_hard_mm']:.2f}), angle {row['angle_soft_deg']:.1f} +- {row['angle_soft_se_deg']:.1f} deg "
-              f"(hard {row['angle_hard_deg']:.1f}), loss {row['loss']:.1f}, {row['wall_s']:.0f} s", flush=True)
+        print(f"{law:8s} " + describe(row), flush=True)
         with open(out, "w") as f:
             json.dump(res, f, indent=1)
