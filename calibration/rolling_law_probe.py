@@ -35,7 +35,6 @@ prep = slump.prepare_columns(seeds=(0, 1, 2, 3), progress=False, **slump.CALIBRA
 target, sigma = slump.calibration_target(prep.sv)
 res = {"target": target, "sigma": sigma, "preparation_wall_s": time.time() - t0,
        "columns": prep.describe(), "rows": []}
-spring_config = prep.config
 for law in ("spring", "constant"):
     for fricr, fricd in points:
         prep.config = dataclasses.replace(prep.config, rolling_law=law)
