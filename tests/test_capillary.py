@@ -62,6 +62,34 @@ def test_nan_free_values_and_gradients():
     assert np.isfinite(float(dsp))
 
 
+@pytest.mark.parametrize("r1,r2,vol,theta", [(0.18e-3, 0.18e-3, 0.16, TH), (0.13e-3, 0.23e-3, 0.6, math.radians(10))])
+def test_bridge_work_is_the_integral_of_the_force_to_rupture(r1, r2, vol, theta):
+    """`capillary_work` = integral of eq. (11) from the gap to d_crit (Simpson's rule on the
+    force, 20,001 points, float64); F0 d-independent while overlapping, zero work at and beyond
+    d_crit, and the gradient with respect to an open gap is -F (finite at gap 0, where the
+    touching side's derivative, 0, is taken)."""
+    kw = dict(surface_tension=G, contact_angle=theta, vol=vol)
+    with jax.enable_x64(True):
+        V = float(contact.bridge_volume(jnp.float64(r1), r2, vol))
+        dc = float(contact.rupture_distance(jnp.float64(V), theta))
+        for s0 in (0.0, 0.1 * dc, 0.7 * dc):
+            s = np.linspace(s0, dc * (1 - 1e-12), 20001)
+            f = np.asarray(contact.capillary_force(jnp.asarray(s), r1, r2, **kw))
+            h = s[1] - s[0]
+            simpson = h / 3 * (f[0] + f[-1] + 4 * f[1:-1:2].sum() + 2 * f[2:-1:2].sum())
+            got = float(contact.capillary_work(jnp.float64(s0), r1, r2, **kw))
+            assert got == pytest.approx(simpson, rel=1e-7)
+        w0 = float(contact.capillary_work(jnp.float64(0.0), r1, r2, **kw))
+        assert float(contact.capillary_work(jnp.float64(-1e-6), r1, r2, **kw)) == pytest.approx(w0, rel=1e-12)
+        assert float(contact.capillary_work(jnp.float64(dc * (1 - 1e-12)), r1, r2, **kw)) == pytest.approx(0.0, abs=1e-12 * w0)
+        assert float(contact.capillary_work(jnp.float64(1.01 * dc), r1, r2, **kw)) == 0.0
+        dw = jax.grad(lambda d: contact.capillary_work(d, r1, r2, **kw))
+        for s0 in (1e-3 * dc, 0.3 * dc):
+            assert float(dw(jnp.float64(s0))) == pytest.approx(-float(contact.capillary_force(jnp.float64(s0), r1, r2, **kw)),
+                                                               rel=1e-9)
+        assert float(dw(jnp.float64(0.0))) == 0.0
+
+
 def test_paper_worked_example_vol():
     # Section 3.2: S = 10 %, e = 0.88 -> VOL = 0.16 (with nc = 5.5, spec PHYSICS 4).
     assert contact.vol_from_void_ratio(0.10, 0.88, 5.5) == pytest.approx(0.16, abs=0.001)

@@ -4,7 +4,8 @@ normal -> tangential -> rolling -> capillary; `geometry` and `mixing` feed them;
 """
 
 from .capillary import (bridge_volume, capillary_force, capillary_force_rabinovich, capillary_force_wall,
-                        capillary_radius, capillary_range, immersion_distance, rupture_distance, vol_from_saturation,
+                        capillary_radius, capillary_range, capillary_work, immersion_distance, rupture_distance,
+                        vol_from_saturation,
                         vol_from_void_ratio, wall_bridge_volume, wall_capillary_radius, wall_rupture_distance)
 from .geometry import ContactGeometry, sphere_point, sphere_sphere
 from .mixing import ContactMix, mix_particle_particle, mix_particle_wall, sphere_inertia, sphere_mass
@@ -14,7 +15,8 @@ from .rolling import ROLLING_LAWS, rolling_radius, rolling_stiffness, rolling_to
 from .tangential import rotate_to_tangent_plane, tangential_force
 
 __all__ = [
-    "bridge_volume", "capillary_force", "capillary_radius", "capillary_range", "immersion_distance", "rupture_distance",
+    "bridge_volume", "capillary_force", "capillary_radius", "capillary_range", "capillary_work", "immersion_distance",
+    "rupture_distance",
     "vol_from_saturation", "vol_from_void_ratio", "capillary_force_rabinovich", "capillary_force_wall",
     "wall_bridge_volume", "wall_capillary_radius", "wall_rupture_distance",
     "ContactGeometry", "sphere_point", "sphere_sphere",

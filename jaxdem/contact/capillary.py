@@ -18,7 +18,7 @@ import jax.numpy as jnp
 __all__ = ["bridge_volume", "rupture_distance", "immersion_distance", "capillary_force", "capillary_radius",
            "vol_from_saturation", "vol_from_void_ratio", "capillary_range", "capillary_force_rabinovich",
            "capillary_force_wall", "wall_bridge_volume", "wall_capillary_radius", "wall_rupture_distance",
-           "bridge_flag", "pair_force_fn", "CAPILLARY_LAWS", "check_capillary_law"]
+           "bridge_flag", "pair_force_fn", "CAPILLARY_LAWS", "check_capillary_law", "capillary_work"]
 
 #: Names of the capillary force laws (`Config.capillary_law`).
 CAPILLARY_LAWS = ("lsdyna", "rabinovich")
@@ -69,6 +69,28 @@ def capillary_force(gap, r1, r2, *, surface_tension, contact_angle, vol):
       vol: Volume fraction VOL [-] of eq. (13).
     """
     return _lsdyna(gap, capillary_radius(r1, r2), bridge_volume(r1, r2, vol), surface_tension, contact_angle)
+
+
+def capillary_work(gap, r1, r2, *, surface_tension, contact_angle, vol):
+    """Work [J] to pull a bridge of eq. (11) from the surface gap `gap` to rupture (zero beyond it).
+
+    W = integral of F ds from max(gap, 0) to d_crit, in closed form
+    W = F0 [(d_crit - sqrt(d_crit^2 + a)) - (s - sqrt(s^2 + a))], a = 2V/(pi R), s = max(gap, 0),
+    F0 = 2 pi R gamma cos(theta): the bridge's share of the cohesive energy a granular body must
+    lose to come apart (an overlapping pair counts from touching; its elastic overlap is not part of
+    it). Summed over pairs and compared with a kinetic energy it tells whether eqs. (11)-(13) can
+    hold a body together (results/capillary_range/bond_energy.py).
+
+    Args: as `capillary_force` (gap [m], radii [m], surface_tension [N/m], contact_angle [rad], VOL [-]).
+    """
+    R = capillary_radius(r1, r2)
+    V = bridge_volume(r1, r2, vol)
+    a = 2.0 * V / (jnp.pi * R)
+    f0 = 2.0 * jnp.pi * R * surface_tension * jnp.cos(contact_angle)
+    dc = rupture_distance(V, contact_angle)
+    s = jnp.where(gap > 0.0, jnp.minimum(gap, dc), 0.0)  # d/dgap at 0 is the touching side's, 0
+    w = f0 * ((dc - jnp.sqrt(dc * dc + a)) - (s - jnp.sqrt(s * s + a)))
+    return jnp.where(gap <= dc, w, 0.0)
 
 
 def _lsdyna(gap, R, V, surface_tension, contact_angle):
