@@ -2,7 +2,8 @@
 a rupture distance read with the contact angle in DEGREES give? (issue 3, eighth session)
 
 Eq. (11) in its closed form F = F0 (1 - s / sqrt(s^2 + a)), a = 2 V / (pi R), integrates to
-W(s) = F0 [(dc - sqrt(dc^2 + a)) - (s - sqrt(s^2 + a))]: the work to pull a bridge from gap s
+W(s) = F0 [(dc - sqrt(dc^2 + a)) - (s - sqrt(s^2 + a))] (`jaxdem.contact.capillary_work`, checked
+against it here; the degrees reading needs its own dc, so the formula is also written out): the work to pull a bridge from gap s
 (0 for touching or overlapping grains) to rupture at dc. Summed over all pairs within dc of the
 cached dry 5 x 3 mm plug (1,367 grains, seed 0; the bonded plug is a little denser) and divided by
 the grain count, it is the binding energy per grain, compared with the kinetic energy per grain
@@ -22,7 +23,7 @@ import numpy as np
 plug = sys.argv[1] if len(sys.argv) > 1 else os.path.expanduser("~/.cache/jaxdem/drop-plug-4f8fbe385d385e7b.npz")
 VOL = float(sys.argv[2]) if len(sys.argv) > 2 else 0.20349794337900648
 z = np.load(plug)
-x, r = z["position"], z["radius"]
+x, r = np.asarray(z["position"], float), np.asarray(z["radius"], float)
 N = len(r)
 rho, gamma, theta = 2650.0, 0.072, math.radians(40.0)
 m = 4.0 / 3.0 * math.pi * r**3 * rho
@@ -47,6 +48,16 @@ for name, th in (("radians (jaxdem)", theta), ("degrees (hypothetical)", 40.0)):
                   "binding_energy_per_grain_J": e, "binding_over_impact_ke": e / ke_grain,
                   "sum_of_bridge_forces_per_grain_over_F0": 2 * float(np.sum(F[on] / F0[on])) / N,
                   "share_of_binding_from_gaps_over_2dc_radians": float(np.sum(W[on & (gap > 2 * (1 + theta / 2) * np.cbrt(V))])) / N / e}
+    if th == theta:  # the library's closed form (jaxdem.contact.capillary_work) must agree
+        import jax
+        import jax.numpy as jnp
+
+        from jaxdem.contact import capillary_work
+
+        with jax.enable_x64(True):
+            w_lib = np.asarray(capillary_work(jnp.asarray(gap), jnp.asarray(r[i]), jnp.asarray(r[j]),
+                                              surface_tension=gamma, contact_angle=theta, vol=VOL))
+        assert np.allclose(w_lib, np.where(on, W, 0.0), rtol=1e-9, atol=1e-30), "capillary_work disagrees"
 out = {"plug": plug, "grains": N, "VOL": VOL, "impact_ke_per_grain_J": ke_grain, "readings": rows}
 for k, v in rows.items():
     print(f"{k}: dc {v['rupture_distance_mean_mm']:.3f} mm, {v['bridges_per_grain']:.1f} bridges/grain, "
