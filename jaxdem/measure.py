@@ -11,6 +11,7 @@ import math
 import numpy as np
 
 __all__ = ["surface_tops", "pile_height", "radial_profile", "angle_of_repose", "coordination_number",
+           "capillary_binding_energy",
            "packing_fraction_cylinder", "column_height"]
 
 
@@ -107,6 +108,35 @@ def coordination_number(position, radius, pairs_i, pairs_j, active=None) -> floa
     counts = np.bincount(np.concatenate([i[touching], j[touching]]), minlength=n)
     keep = np.ones(n, bool) if active is None else np.asarray(active, bool)
     return float(counts[keep].mean()) if keep.any() else 0.0
+
+
+def capillary_binding_energy(position, radius, pairs_i, pairs_j, *, surface_tension, contact_angle, vol,
+                             active=None) -> float:
+    """Total work [J] to pull every grain-grain capillary bridge of a packing to rupture.
+
+    The sum of `contact.capillary_work` (eq. 11 integrated from each pair's gap to d_crit) over a
+    pair list that covers the rupture distance (a wet state's list does: the neighbour range
+    includes d_crit); pairs beyond d_crit add nothing. Grain-plate bridges are not counted.
+    Divided by a kinetic energy it says whether eqs. (11)-(13) can hold the packing together
+    (results/capillary_range). Args: positions [m] (N, 3), radii [m] (N,), pair indices (padding
+    >= N ignored), surface tension [N/m], contact angle [rad], VOL [-], optional active mask.
+    """
+    from .contact.capillary import capillary_work
+
+    x = np.asarray(position, float)
+    r = np.asarray(radius, float)
+    i = np.asarray(pairs_i)
+    j = np.asarray(pairs_j)
+    n = len(r)
+    ok = (i < n) & (j < n)
+    if active is not None:
+        act = np.asarray(active, bool)
+        ok[ok] = act[i[ok]] & act[j[ok]]
+    i, j = i[ok], j[ok]
+    gap = np.linalg.norm(x[i] - x[j], axis=1) - r[i] - r[j]
+    w = capillary_work(gap, r[i], r[j], surface_tension=float(surface_tension), contact_angle=float(contact_angle),
+                       vol=float(vol))
+    return float(np.sum(np.asarray(w, float)))
 
 
 def column_height(position, radius, active=None, top_fraction: float = 0.02) -> float:

@@ -36,6 +36,22 @@ def test_batched_sweep_matches_single_runs(tmp_path):
     assert rows[0]["VOL"] < rows[2]["VOL"]
     s0 = json.load(open(tmp_path / "sw" / rows[0]["folder"] / "summary.json"))
     assert s0["impact_velocity_m_per_s"] == pytest.approx(math.sqrt(2 * 9.81 * 0.25))
+    # The capillary binding at impact = the bridge work over ALL pairs of the first frame (brute
+    # force: the wet pair list must hold every bridge), over 1/2 m v^2 of the grains.
+    from jaxdem.contact import capillary_work
+    t0 = read_trajectory(str(tmp_path / "sw" / rows[0]["folder"] / "trajectory.h5"))
+    x, r = np.asarray(t0["position"][0], float), np.asarray(t0["radius"][0], float)
+    i, j = np.triu_indices(len(r), 1)
+    gap = np.linalg.norm(x[i] - x[j], axis=1) - r[i] - r[j]
+    p = s0["parameters"]
+    w = float(np.sum(np.asarray(capillary_work(gap, r[i], r[j], surface_tension=p["surface_tension"],
+                                               contact_angle=p["contact_angle"], vol=p["VOL"]), float)))
+    assert w > 0 and s0["capillary_binding_energy_J"] == pytest.approx(w, rel=1e-4)
+    ke = 0.5 * p["density"] * 4 / 3 * math.pi * np.sum(r**3) * s0["impact_velocity_m_per_s"] ** 2
+    assert s0["capillary_binding_over_impact_kinetic_energy"] == pytest.approx(w / ke, rel=1e-4)
+    assert rows[0]["capillary_binding_over_impact_kinetic_energy"] == pytest.approx(w / ke, rel=1e-4)
+    # The same plug and VOL at 3x the impact energy (75 cm): a third of the ratio.
+    assert rows[1]["capillary_binding_over_impact_kinetic_energy"] == pytest.approx(w / ke / 3, rel=1e-3)
     assert os.path.getsize(tmp_path / "one" / "top_view.png") > 1000
 
 

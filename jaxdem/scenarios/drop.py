@@ -417,6 +417,9 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
     t_resume, steps_done = None, 0
     if resume:
         members, config, t_resume, steps_done = _resume(ckpt_path, meta, members, config)
+    # Capillary binding of each plug at impact against its impact energy (the energy budget of
+    # results/capillary_range; not known for a resumed run, whose states are later ones).
+    binding = [None if resume else _binding(m, p, _impact_speed(h)) for m, p, (s, a, h) in zip(members, plist, cases)]
     states = _shard(_stack(members), len(cases))
     params_b = _shard(_stack(plist), len(cases))
     folders = []
@@ -474,7 +477,7 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
                    "parameters": plist[k].to_dict(), "scenario_parameters": sv, **res,
                    "wall_time_s": clock.elapsed(), "particle_steps_per_s": info["particle_steps_per_s"],
                    "batch_size": len(cases), "status": Status.describe(int(m.status)),
-                   "resumed_from_time_s": t_resume}
+                   "resumed_from_time_s": t_resume, **(binding[k] or {})}
         write_summary(os.path.join(folders[k], "summary.json"), summary)
         top_view_png(os.path.join(folders[k], "top_view.png"), m.position, m.radius, m.active, sv["plate_size"],
                      f"h = {h:g} cm, S = {s * 100:g} %, theta = {a:g} deg")
@@ -485,6 +488,8 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
                      "paper_ls_dyna_mm": PAPER_LSDYNA_MM.get((s, a, h)),
                      "paper_experiment_mm": (PAPER_EXPERIMENT_MM.get((s, a, h)) or (None,))[0],
                      "grains_beyond_20mm": res["grains_beyond_20mm"],
+                     "capillary_binding_over_impact_kinetic_energy":
+                         (binding[k] or {}).get("capillary_binding_over_impact_kinetic_energy"),
                      "lost_particles": res["lost_particles"], "at_rest": bool(kes[k] < rest), "folder": os.path.basename(folders[k])})
     with open(os.path.join(out, "table.csv"), "w", newline="") as f:
         wr = csv.DictWriter(f, fieldnames=list(rows[0]))
@@ -517,6 +522,18 @@ def check_resume_meta(saved: dict, meta: dict, path: str = "checkpoint") -> None
                 diff = f" (differs in {', '.join(repr(kk) for kk in keys)})"
             raise ValueError(f"Sweep field 'resume': the checkpoint {path} has another '{k}' than this call{diff} "
                              f"({saved.get(k)!r} vs {v!r}); only {' and '.join(_RESUME_MAY_CHANGE)} may change")
+
+
+def _binding(state, params, v_impact) -> dict:
+    """Grain-grain capillary binding of `state` [J] (`measure.capillary_binding_energy`) and its
+    ratio to the kinetic energy of the grains at the impact speed `v_impact` [m/s]."""
+    act = np.asarray(state.active, bool)
+    r = np.asarray(state.radius, float)
+    e = measure.capillary_binding_energy(state.position, r, state.pairs.i, state.pairs.j,
+                                         surface_tension=params.surface_tension,
+                                         contact_angle=params.contact_angle, vol=params.VOL, active=act)
+    ke = 0.5 * float(params.density) * (4.0 / 3.0) * math.pi * float(np.sum(r[act] ** 3)) * v_impact**2
+    return {"capillary_binding_energy_J": e, "capillary_binding_over_impact_kinetic_energy": e / ke}
 
 
 def _resume(path, meta, members, config):
