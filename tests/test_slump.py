@@ -52,14 +52,23 @@ def test_levelling_keeps_pair_history_by_particle_identity():
     assert checked > 20
 
 
-def test_rolling_law_switch_reaches_the_lift_config():
+@pytest.mark.slow  # ~21 s of host-side allocation compiles; default-suite budget
+def test_rolling_law_switch_reaches_the_lift_config(monkeypatch):
     """`rolling_constant_torque=1` selects the constant rolling torque for the whole slump run,
-    through the levelling and the padding of the calibration columns (a 20 mm fill keeps every
-    grain of this unsettled column); other values are refused before any grain is poured. (The
+    through the levelling and the padding of the calibration columns; other values are refused
+    before any grain is poured. The settling runs are stubbed out (this is about the static
+    config, not the dynamics), and a 20 mm fill keeps every grain of the unsettled column. (The
     default, "spring", is `Config`'s and is what every other slump test runs.)"""
     with pytest.raises(ValueError, match="rolling_constant_torque"):
         slump.build(n_particles=60, rolling_constant_torque=2, progress=False)
-    prep = slump.prepare_columns(seeds=(0,), settle_s=0.0005, n_particles=60, tube_diameter=3.0e-3,
-                                 fill_height=20e-3, prep_time=0.0005, relax_time=0.0002,
+    seen = []
+
+    def no_steps(state, params, config, n_steps, **kw):
+        seen.append(config.rolling_law)
+        return state, config, {}
+
+    monkeypatch.setattr(slump, "run", no_steps)
+    prep = slump.prepare_columns(seeds=(0,), n_particles=60, tube_diameter=3.0e-3, fill_height=20e-3,
                                  rolling_constant_torque=1, dtype="float32")
+    assert seen == ["constant"] * 2  # settle and relax
     assert prep.config.rolling_law == "constant" and prep.sv["rolling_constant_torque"] == 1
