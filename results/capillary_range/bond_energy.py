@@ -48,6 +48,14 @@ for name, th in (("radians (jaxdem)", theta), ("degrees (hypothetical)", 40.0)):
                   "binding_energy_per_grain_J": e, "binding_over_impact_ke": e / ke_grain,
                   "sum_of_bridge_forces_per_grain_over_F0": 2 * float(np.sum(F[on] / F0[on])) / N,
                   "share_of_binding_from_gaps_over_2dc_radians": float(np.sum(W[on & (gap > 2 * (1 + theta / 2) * np.cbrt(V))])) / N / e}
+    # Bulk estimate for a larger plug: grains whose centre lies more than 1 mm inside the plug's
+    # side, top and bottom (a bridge's energy split half to each grain) against the whole plug.
+    per_grain = 0.5 * (np.bincount(i[on], W[on], N) + np.bincount(j[on], W[on], N))
+    rho_xy = np.hypot(x[:, 0], x[:, 1])
+    inner = ((rho_xy < (rho_xy + r).max() - 1e-3) & (x[:, 2] < (x[:, 2] + r).max() - 1e-3)
+             & (x[:, 2] > (x[:, 2] - r).min() + 1e-3))
+    rows[name]["interior_grains"] = int(inner.sum())
+    rows[name]["interior_binding_over_impact_ke"] = float(np.sum(per_grain[inner]) / np.sum(0.5 * m[inner] * v0 * v0))
     if th == theta:  # the library's closed form (jaxdem.contact.capillary_work) must agree
         import jax
         import jax.numpy as jnp
@@ -62,6 +70,7 @@ out = {"plug": plug, "grains": N, "VOL": VOL, "impact_ke_per_grain_J": ke_grain,
 for k, v in rows.items():
     print(f"{k}: dc {v['rupture_distance_mean_mm']:.3f} mm, {v['bridges_per_grain']:.1f} bridges/grain, "
           f"binding {v['binding_energy_per_grain_J']:.2e} J/grain = {v['binding_over_impact_ke']:.3f} of the impact KE, "
-          f"sum F / F0 per grain {v['sum_of_bridge_forces_per_grain_over_F0']:.2f}")
+          f"sum F / F0 per grain {v['sum_of_bridge_forces_per_grain_over_F0']:.2f}; interior "
+          f"({v['interior_grains']} grains) {v['interior_binding_over_impact_ke']:.3f}")
 json.dump(out, open(os.path.join(os.path.dirname(os.path.abspath(__file__)), f"bond_energy_VOL{VOL:.4f}.json"), "w"),
           indent=1)
