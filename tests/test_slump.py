@@ -10,8 +10,10 @@ from jaxdem.scenarios import slump
 
 
 def test_tiny_slump_collapses_and_writes_contract(tmp_path):
+    # Soft grains (E = 70 MPa, as the calibration tests use): a 32x larger time step, 3,640 steps
+    # instead of 115,084, so the contract test costs its compilation, not the stepping.
     s = slump.run_slump(str(tmp_path), n_particles=150, prep_time=0.008, relax_time=0.001, lift_speed=0.3,
-                        max_time=0.02, progress=False)
+                        max_time=0.02, progress=False, youngs_modulus=70e6)
     assert s["tube_cleared"]
     assert 0 < s["pile_height_mm"] < 4.0  # levelled at 4 mm; lifting the tube lets it spread
     # 150 coarse grains leave too few flank bins for a reliable angle (the estimator itself is
