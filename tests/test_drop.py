@@ -109,6 +109,7 @@ def test_bonded_batch_matches_bonded_single_runs(tmp_path):
     assert np.abs(c[0] - b[0]).max() > 1e-5
 
 
+@pytest.mark.slow  # 34-47 s; default-suite budget (906 s measured in the eighth session)
 def test_resume_from_checkpoint_continues_the_same_run(tmp_path):
     """A sweep stopped at 0.5 ms and resumed to 1 ms (contact history from the checkpoint, neighbour
     lists rebuilt) ends where the uninterrupted 1 ms sweep ends; its trajectory has the same frames."""
