@@ -95,15 +95,25 @@ def angle_of_repose(centres, heights, lo: float = 0.2, hi: float = 0.8):
     return float(math.degrees(math.atan(-slope))), (float(c[sel].min()), float(c[sel].max()))
 
 
-def coordination_number(position, radius, pairs_i, pairs_j, active=None) -> float:
-    """Mean number of touching neighbours per grain (overlap > 0), from a pair list."""
+def _listed_pairs(position, radius, pairs_i, pairs_j, active=None):
+    """(positions, radii, i, j) as float64 / index arrays, padding (index >= N) and, with `active`,
+    pairs with an inactive grain dropped."""
     x = np.asarray(position, float)
     r = np.asarray(radius, float)
     i = np.asarray(pairs_i)
     j = np.asarray(pairs_j)
     n = len(r)
     ok = (i < n) & (j < n)
-    i, j = i[ok], j[ok]
+    if active is not None:
+        act = np.asarray(active, bool)
+        ok[ok] = act[i[ok]] & act[j[ok]]
+    return x, r, i[ok], j[ok]
+
+
+def coordination_number(position, radius, pairs_i, pairs_j, active=None) -> float:
+    """Mean number of touching neighbours per grain (overlap > 0), from a pair list."""
+    x, r, i, j = _listed_pairs(position, radius, pairs_i, pairs_j)
+    n = len(r)
     touching = np.linalg.norm(x[i] - x[j], axis=1) < r[i] + r[j]
     counts = np.bincount(np.concatenate([i[touching], j[touching]]), minlength=n)
     keep = np.ones(n, bool) if active is None else np.asarray(active, bool)
@@ -123,16 +133,7 @@ def capillary_binding_energy(position, radius, pairs_i, pairs_j, *, surface_tens
     """
     from .contact.capillary import capillary_work
 
-    x = np.asarray(position, float)
-    r = np.asarray(radius, float)
-    i = np.asarray(pairs_i)
-    j = np.asarray(pairs_j)
-    n = len(r)
-    ok = (i < n) & (j < n)
-    if active is not None:
-        act = np.asarray(active, bool)
-        ok[ok] = act[i[ok]] & act[j[ok]]
-    i, j = i[ok], j[ok]
+    x, r, i, j = _listed_pairs(position, radius, pairs_i, pairs_j, active)
     gap = np.linalg.norm(x[i] - x[j], axis=1) - r[i] - r[j]
     w = capillary_work(gap, r[i], r[j], surface_tension=float(surface_tension), contact_angle=float(contact_angle),
                        vol=float(vol))
