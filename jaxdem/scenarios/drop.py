@@ -23,6 +23,7 @@ import numpy as np
 from .. import __version__, measure, packing
 from .. import checkpoint as _checkpoint
 from ..contact.capillary import vol_from_saturation
+from ..contact.mixing import sphere_mass
 from ..io import TrajectoryWriter, write_summary
 from ..neighbors import remap_history
 from ..batch import member as _member, run_batched, shard as _shard, stack as _stack
@@ -510,9 +511,9 @@ def check_resume_meta(saved: dict, meta: dict, path: str = "checkpoint") -> None
     anything else is refused like any other change."""
     scale = saved.get("scale", meta.get("scale", "small"))
     scen = dict(saved.get("scenario") or {})
-    for k, p in PARAMETERS.items():
-        if k not in scen and k in (meta.get("scenario") or {}) and scale in ("small", "full"):
-            scen[k] = getattr(p, scale)
+    if scale in ("small", "full"):
+        scen.update({k: getattr(p, scale) for k, p in PARAMETERS.items()
+                     if k not in scen and k in (meta.get("scenario") or {})})
     saved = {**saved, "scenario": {k: v for k, v in scen.items() if k not in _RESUME_MAY_CHANGE}}
     for k, v in meta.items():
         if json.dumps(saved.get(k), sort_keys=True) != json.dumps(v, sort_keys=True):
@@ -532,7 +533,7 @@ def _binding(state, params, v_impact) -> dict:
     e = measure.capillary_binding_energy(state.position, r, state.pairs.i, state.pairs.j,
                                          surface_tension=params.surface_tension,
                                          contact_angle=params.contact_angle, vol=params.VOL, active=act)
-    ke = 0.5 * float(params.density) * (4.0 / 3.0) * math.pi * float(np.sum(r[act] ** 3)) * v_impact**2
+    ke = 0.5 * float(np.sum(np.asarray(sphere_mass(r[act], params.density), float))) * v_impact**2
     return {"capillary_binding_energy_J": e, "capillary_binding_over_impact_kinetic_energy": e / ke}
 
 
