@@ -113,6 +113,77 @@ def _neighbor_fns(spec: NeighborSpec):
     )
 
 
+def _jaxmd_cutoff_and_box(spec: NeighborSpec):
+    # As jax-md holds them: the box in float32, the cutoff (r_cutoff + dr_threshold) summed in
+    # the default float precision.
+    dt = np.float64 if jax.config.jax_enable_x64 else np.float32
+    box = (np.asarray(spec.box_hi, float) - np.asarray(spec.box_lo, float)).astype(np.float32)
+    return np.asarray(dt(spec.cutoff) + dt(spec.skin)), box
+
+
+@functools.lru_cache(maxsize=64)
+def _cell_fns(spec: NeighborSpec, x64: bool):
+    """jax-md's cell-list functions for this box and cutoff and the grid its allocate counts cell
+    occupancy on (None when the box is too small for a cell list: jax-md then tests all pairs)."""
+    from jax_md import partition
+
+    cutoff, box = _jaxmd_cutoff_and_box(spec)
+    if not np.all(cutoff < box / 3.0):
+        return None, None, None
+    # jax-md's allocate counts the occupancy on the grid of its own enlarged cell size, which
+    # float32 rounding can make one cell coarser than the grid it then fills.
+    _, size, _, _ = partition._cell_dimensions(3, box.reshape(1, -1), cutoff)
+    _, size2, cps2, _ = partition._cell_dimensions(3, box.reshape(1, -1), size)
+    return partition.cell_list(box, cutoff, 1.25), np.asarray(cps2).reshape(-1), np.asarray(size2).reshape(-1)
+
+
+def _allocate_candidates(shifted, spec: NeighborSpec, extra: int):
+    """The jax-md candidate list of `fns.allocate(shifted, extra_capacity=extra)`, built by one
+    jitted update of a list sized on the host.
+
+    jax-md's own allocation runs ~100 jnp operations eagerly, each compiled on its own for every
+    new shape (seconds per allocation on CPU, most of a small test). Here the cell capacity is
+    counted in numpy as jax-md counts it (largest cell occupancy x 1.25 + extra, on the same
+    grid), one jitted update fills a list wide enough for every candidate, and its capacity is
+    then cut to jax-md's occupancy x 1.25 + N extra. The result equals jax-md's allocate
+    (test_candidate_allocation_equals_jax_md_allocate); a cell overflow shows as its overflow
+    bit, as after jax-md's allocate, and the caller grows `extra`.
+    """
+    from jax_md import partition
+
+    key = _fns_key(spec)
+    fns = _neighbor_fns(key)
+    cell_fns, cps, size = _cell_fns(key, bool(jax.config.jax_enable_x64))
+    N = shifted.shape[0]
+    if cell_fns is None:
+        C, width = None, N * N
+    else:
+        x = np.asarray(shifted)
+        dt = np.dtype(jnp.promote_types(x.dtype, size.dtype))  # as jnp divides them
+        ids = (x.astype(dt) / size.astype(dt)).astype(np.int32) % cps
+        C = int(int(np.bincount(np.ravel_multi_index(ids.T, cps)).max()) * 1.25) + extra
+        width = N * 27 * C
+    template = partition.NeighborList(
+        jnp.full((2, width), N, jnp.int32), jnp.full_like(shifted, jnp.inf),
+        partition.PartitionError(jnp.zeros((), jnp.uint8)), C, width, partition.OrderedSparse,
+        float(spec.cutoff + spec.skin), cell_fns, fns.update)
+    nl = _update_candidates(template, shifted)
+    idx = np.asarray(nl.idx)
+    occupancy = int(np.sum(idx[0] < N))
+    M = max(0, min(int(occupancy * 1.25 + N * extra), width, N * (N - 1) // 2))
+    return nl.set(idx=jnp.asarray(idx[:, :M]), max_occupancy=M)
+
+
+@jax.jit
+def _update_candidates(template, shifted):
+    # The template's reference positions are inf: the update always rebuilds.
+    return template.update(shifted)
+
+
+# The host-side helpers below are jitted as a whole: run eagerly, each of their jnp operations
+# is compiled on its own (tens of ms each on CPU, ~100 per allocation), and an allocation or a
+# capacity regrowth then cost seconds of compilation. Inside a traced step they inline as before.
+@functools.partial(jax.jit, static_argnames=("spec",))
 def _shifted(position, active, spec: NeighborSpec):
     lo = jnp.asarray(spec.box_lo, position.dtype)
     hi = jnp.asarray(spec.box_hi, position.dtype)
@@ -122,8 +193,13 @@ def _shifted(position, active, spec: NeighborSpec):
 
 
 def _compact(candidates, position, radius, active, spec: NeighborSpec, capacity: int):
+    return _compact_idx(candidates.idx, position, radius, active, spec, capacity)
+
+
+@functools.partial(jax.jit, static_argnames=("spec", "capacity"))
+def _compact_idx(idx, position, radius, active, spec: NeighborSpec, capacity: int):
     N = position.shape[0]
-    ci, cj = candidates.idx[0], candidates.idx[1]
+    ci, cj = idx[0], idx[1]
     valid = ci < N
     ii = jnp.where(valid, ci, 0)
     jj = jnp.where(valid, cj, 0)
@@ -155,6 +231,7 @@ def _compact(candidates, position, radius, active, spec: NeighborSpec, capacity:
 DENSE_TRIANGLES = 256
 
 
+@functools.partial(jax.jit, static_argnames=("spec",))
 def _wall_rows(position, radius, active, walls, spec: NeighborSpec):
     """Per-particle rows of global wall indices within reach (W = none), (N, M), and a grid overflow flag."""
     from .walls import wall_geometry
@@ -255,10 +332,21 @@ def _triangle_rows_grid(position, radius, active, walls, spec: NeighborSpec):
 
 def _tri_row_count(position, radius, active, walls, spec: NeighborSpec) -> int:
     """Host: the most bounding-sphere triangle candidates of one grain (sizes `tri_row_capacity`)."""
+    return int(_tri_row_max(position, radius, active, walls, spec))
+
+
+@functools.partial(jax.jit, static_argnames=("spec",))
+def _tri_row_max(position, radius, active, walls, spec: NeighborSpec):
     _, ok, _ = _triangle_candidates(position, radius, active, walls, spec)
-    return int(jnp.max(jnp.sum(ok, axis=1)))
+    return jnp.max(jnp.sum(ok, axis=1))
 
 
+@functools.partial(jax.jit, static_argnames=("spec",))
+def _wall_row_count(position, radius, active, walls, spec: NeighborSpec):
+    return jnp.sum(_wall_rows(position, radius, active, walls, spec)[0] < sum(walls.counts))
+
+
+@functools.partial(jax.jit, static_argnames=("spec", "capacity"))
 def _compact_walls(position, radius, active, walls, spec: NeighborSpec, capacity: int):
     """Sorted (particle, wall) candidates within reach, padded with (N, 0); also the count and a grid overflow."""
     N = position.shape[0]
@@ -303,10 +391,9 @@ def allocate(position, radius, active, spec: NeighborSpec, walls=None, capacity_
     capacities filled in.
     """
     position = jnp.asarray(position)
-    fns = _neighbor_fns(_fns_key(spec))
     shifted = _shifted(position, active, spec)
     extra = int(spec.cell_extra_capacity)
-    cand = fns.allocate(shifted, extra_capacity=extra)
+    cand = _allocate_candidates(shifted, spec, extra)
     # jax-md sizes its cell buffers from the current occupancy (x 1.25, rounded down), which can
     # leave no room at all (2 grains in one cell); grow until the build is complete.
     tries = 0
@@ -315,11 +402,11 @@ def allocate(position, radius, active, spec: NeighborSpec, walls=None, capacity_
         if tries > 8:
             raise RuntimeError("jax-md cell list keeps overflowing; check the domain (box_lo/box_hi)")
         extra = max(2, 2 * extra)
-        cand = fns.allocate(shifted, extra_capacity=extra)
+        cand = _allocate_candidates(shifted, spec, extra)
     if spec.candidate_capacity and spec.candidate_capacity > cand.idx.shape[1]:
         grow = int(math.ceil((spec.candidate_capacity - cand.idx.shape[1]) / max(1, position.shape[0])))
         extra = max(extra, grow)
-        cand = fns.allocate(shifted, extra_capacity=extra)
+        cand = _allocate_candidates(shifted, spec, extra)
     count = int(_compact(cand, position, radius, active, spec, max(1, cand.idx.shape[1]))[2])
     n = position.shape[0]
     cap = max(int(spec.pair_capacity), int(count * capacity_factor) + 64,
@@ -334,7 +421,7 @@ def allocate(position, radius, active, spec: NeighborSpec, walls=None, capacity_
         spec = dataclasses.replace(spec, tri_cell_size=h, tri_grid=dims, tri_cell_capacity=max(K, spec.tri_cell_capacity))
         M = int(_tri_row_count(position, radius, active, walls, spec) * 1.5) + 16
         spec = dataclasses.replace(spec, tri_row_capacity=max(M, spec.tri_row_capacity))
-    wcount = int(_wall_rows(position, radius, active, walls, spec)[0].__lt__(W).sum()) if W else 0
+    wcount = int(_wall_row_count(position, radius, active, walls, spec)) if W else 0
     # Grains arriving at a wall (a settling column) fill it; leave room for a full layer.
     wcap = max(int(spec.wall_capacity), int(wcount * capacity_factor) + 64,
                min(n * (W - walls.counts[2]) + 4 * n, int(0.25 * n * W) + 64)) if W else 1
@@ -363,6 +450,7 @@ def rebuild(pairs: PairList, position, radius, active, walls, spec: NeighborSpec
                     wall_reference=walls)
 
 
+@jax.jit
 def remap_by_key(old_key, new_key, new_valid, history):
     """Carry history rows from sorted `old_key` to `new_key` (matching keys keep values, others 0)."""
     pos = jnp.clip(jnp.searchsorted(old_key, new_key), 0, old_key.shape[0] - 1)
@@ -376,16 +464,25 @@ def remap_by_key(old_key, new_key, new_valid, history):
 
 
 def remap_history(old: PairList, new: PairList, history: dict, n_particles: int) -> dict:
-    """Carry per-pair history from `old` to `new`: same (i, j) keeps its values, new pairs get 0."""
-    N = n_particles
-    return remap_by_key(_pair_key(old.i, old.j, N), _pair_key(new.i, new.j, N), new.i < N, history)
+    """Carry per-pair history from `old` to `new`: same (i, j) keeps its values, new pairs get 0.
+
+    `old` and `new` need only their `i` and `j` index arrays."""
+    return _remap_pairs(old.i, old.j, new.i, new.j, history, n_particles)
+
+
+@functools.partial(jax.jit, static_argnames=("N",))
+def _remap_pairs(oi, oj, ni, nj, history, N: int):
+    return remap_by_key(_pair_key(oi, oj, N), _pair_key(ni, nj, N), ni < N, history)
 
 
 def remap_wall_history(old: PairList, new: PairList, history: dict, n_particles: int, n_walls: int) -> dict:
-    """Carry per-(particle, wall) history from `old` to `new` by key."""
-    N = n_particles
-    return remap_by_key(_wall_key(old.wall_p, old.wall_w, n_walls), _wall_key(new.wall_p, new.wall_w, n_walls),
-                  new.wall_p < N, history)
+    """Carry per-(particle, wall) history from `old` to `new` by key (`wall_p`, `wall_w` used)."""
+    return _remap_walls(old.wall_p, old.wall_w, new.wall_p, new.wall_w, history, n_particles, n_walls)
+
+
+@functools.partial(jax.jit, static_argnames=("N", "W"))
+def _remap_walls(op, ow, np_, nw, history, N: int, W: int):
+    return remap_by_key(_wall_key(op, ow, W), _wall_key(np_, nw, W), np_ < N, history)
 
 
 def needs_rebuild(pairs: PairList, position, spec: NeighborSpec, walls=None):

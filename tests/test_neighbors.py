@@ -35,6 +35,41 @@ def test_pair_list_matches_brute_force():
     assert np.all(np.diff(keys) >= 0)
 
 
+@pytest.mark.parametrize("case", ["cells", "all pairs", "boundary"])
+def test_candidate_allocation_equals_jax_md_allocate(case):
+    """The adapter's allocation (host-sized, one jitted update) gives jax-md's own allocate: the
+    same cell and candidate capacities and the same candidate pairs, for a cell list, for a box
+    under 3 cells (all pairs) and where jax-md counts the cell occupancy on a coarser grid than it
+    fills (float32 rounding of its cell size; two grains then overflow a 1-slot cell)."""
+    rng = np.random.default_rng(3)
+    r, lo, hi = 2e-4, -1e-4, None
+    if case == "boundary":
+        r, lo, hi = 1.8e-4, -2e-3, 2e-3
+        x = np.array([[1.5e-3, 1.5e-3, 1.5e-3], [-1.5e-3, -1.5e-3, 1.5e-3], [-2.1e-4, 0, 0], [2.1e-4, 0, 0]])
+        rng_extra = 1.2427e-4
+    else:
+        side = 6e-3 if case == "cells" else 1e-3
+        x = rng.uniform(0, side, (400 if case == "cells" else 30, 3))
+        hi, rng_extra = side + 1e-4, 0.0
+    n = len(x)
+    spec = neighbors.NeighborSpec(box_lo=(lo,) * 3, box_hi=(hi,) * 3, r_max=r, interaction_range=rng_extra,
+                                  skin=0.25 * r, pair_capacity=0)
+    xs = neighbors._shifted(jnp.asarray(x, jnp.float32), jnp.ones(n, bool), spec)
+    for extra in (0, 3):
+        ref = neighbors._neighbor_fns(neighbors._fns_key(spec)).allocate(xs, extra_capacity=extra)
+        got = neighbors._allocate_candidates(xs, spec, extra)
+        assert (got.cell_list_capacity, got.max_occupancy) == (ref.cell_list_capacity, ref.max_occupancy)
+        assert got.idx.shape == ref.idx.shape and bool(got.did_buffer_overflow) == bool(ref.did_buffer_overflow)
+        pairs = lambda nl: {tuple(p) for p in np.asarray(nl.idx).T.tolist() if p[0] < n}
+        assert pairs(got) == pairs(ref)
+        if case != "boundary":
+            assert len(pairs(ref)) > 10
+    if case == "all pairs":
+        assert ref.cell_list_capacity is None
+    if case == "boundary":
+        assert bool(neighbors._neighbor_fns(neighbors._fns_key(spec)).allocate(xs).did_buffer_overflow)
+
+
 @pytest.mark.slow  # default-suite budget; test_pair_list_matches_brute_force stays in the default set
 def test_rebuilt_list_matches_brute_force_after_motion():
     from jaxdem.scenarios import column
