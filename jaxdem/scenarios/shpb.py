@@ -34,7 +34,7 @@ import numpy as np
 from .. import __version__, measure, packing, shpb_analysis
 from ..contact.capillary import vol_from_saturation
 from ..io import TrajectoryWriter, write_summary
-from ..simulate import host_loop, kinetic_energy, resolve_params, run
+from ..simulate import grow_capacity, host_loop, kinetic_energy, resolve_params, run
 from ..state import make_state
 from ..walls import make_walls
 from ._common import Clock, ScenarioParam, cache_path, make_physics, prepare_out, resolve, split_overrides
@@ -130,6 +130,9 @@ def _prepare_specimen(sv, params, dtype, seed, progress):
     m = R + 4 * rmax
     state, config = make_state(x, r, walls=walls, box_lo=(-m, -m, -2 * rmax), box_hi=(m, m, top + 2 * rmax),
                                dtype=dtype)
+    # The lists are sized for the loose column, which the piston compacts; sized up front, it
+    # regrows less (each regrowth recompiles: the test specimen went from 2 regrowths to 1).
+    state, config = grow_capacity(state, config, factor=3.0)
     # Frictionless and without gravity: the densest packing the piston can reach. Softer contacts
     # (prep_stiffness_factor on NORMK) allow a larger time step; the geometry of a frictionless
     # packing unloaded to prep_stress hardly depends on the stiffness.
@@ -178,6 +181,7 @@ def _prepare_specimen(sv, params, dtype, seed, progress):
             "porosity": 1.0 - solid / (math.pi * R * R * L_actual),
             "coordination_number_measured": measure.coordination_number(xs, rs, state.pairs.i, state.pairs.j),
             "prep_steps": i1["steps"] + i2["steps"] + i2b["steps"] + i3["steps"],
+            "prep_regrows": i1["regrows"] + i2["regrows"] + i2b["regrows"] + i3.get("regrows", 0),
             "prep_wall_time_s": i1["wall_time_s"] + i2["wall_time_s"] + i2b["wall_time_s"] + i3["wall_time_s"],
             "max_overlap_ratio_after_prep": _max_overlap(state),
             "axial_stress_after_prep_Pa": stress(state)}
