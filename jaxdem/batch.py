@@ -15,7 +15,7 @@ import numpy as np
 
 from .simulate import advance_batched, host_loop, rebuild_state
 
-__all__ = ["stack", "member", "shard", "grow_batched", "harmonise", "run_batched"]
+__all__ = ["stack", "member", "shard", "shard_count", "grow_batched", "harmonise", "run_batched"]
 
 
 def stack(trees):
@@ -28,10 +28,16 @@ def member(batch, k: int):
     return jax.tree_util.tree_map(lambda a: a[k], batch)
 
 
+def shard_count(n: int) -> int:
+    """How many devices `shard` spreads a batch of n members over (1: it stays on one device)."""
+    d = len(jax.devices())
+    return d if d > 1 and n % d == 0 else 1
+
+
 def shard(batch, n: int):
     """Place a batch of n members across the available devices (when n divides evenly)."""
     devs = jax.devices()
-    if len(devs) < 2 or n % len(devs):
+    if shard_count(n) == 1:
         return batch
     from jax.sharding import Mesh, NamedSharding, PartitionSpec
 

@@ -210,21 +210,6 @@ def test_bad_physical_inputs():
         make_params(contact_angle=math.radians(90))
 
 
-def test_sweep_sharded_over_two_host_devices(tmp_path):
-    import subprocess, sys
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
-    code = ("import jax, json; assert len(jax.devices()) == 2\n"
-            "from jaxdem.scenarios import drop\n"
-            f"rows = drop.sweep({str(tmp_path)!r}, cases=[(0.02, 40, 25), (0.05, 10, 75)], progress=False, n_particles=60, "
-            "prep_time=0.002, max_time=0.0005, output_interval=0.0005, coordination=5.5, bond_time=0.0)\n"
-            "print(json.dumps([r['folder'] for r in rows]))")
-    r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                       cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    assert r.returncode == 0, r.stderr[-2000:]
-    # Explicit cases (paper Table 5's one-parameter sweeps), in the order given, not their product.
-    assert json.loads(r.stdout.strip().splitlines()[-1]) == ["S0.02_theta40_h25", "S0.05_theta10_h75"]
-
-
 def test_table5_cases_and_paper_values_match_the_shared_tables():
     path = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "data", "paper_tables.json")
     if not os.path.exists(path):
@@ -245,18 +230,27 @@ def test_table5_cases_and_paper_values_match_the_shared_tables():
             assert drop.PAPER_LSDYNA_MM[(float(s), 40.0, float(h))] == v or (s, h) == ("0.30", 75)
 
 
-def test_cli_sweep(tmp_path):
+def test_cli_sweep_sharded_over_two_host_devices(tmp_path):
+    """`jaxdem sweep drop` with explicit cases, split over two (host) devices, with sphere-plate
+    bridges and bridges formed on contact (whose per-pair flag the dry plug's history lacks: it
+    starts at zero). One subprocess: the device count is fixed when JAX starts."""
     import subprocess, sys
-    r = subprocess.run([sys.executable, "-m", "jaxdem.cli", "sweep", "drop", "--saturation", "0.02,0.05",
-                        "--contact-angle-deg", "40", "--height-cm", "25", "--set", "n_particles=60", "--set", "prep_time=0.002",
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    r = subprocess.run([sys.executable, "-m", "jaxdem.cli", "sweep", "drop", "--cases", "0.02:40:25,0.05:10:75",
+                        "--set", "n_particles=60", "--set", "prep_time=0.002",
                         "--set", "max_time=0.0005", "--set", "coordination=5.5", "--set", "bond_time=0",
-                        "--out", str(tmp_path), "--quiet",
-                        # Sphere-plate bridges and bridges formed on contact (whose per-pair
-                        # flag the dry plug's history lacks: it starts at zero) run too.
-                        "--set", "capillary_walls=1", "--set", "capillary_on_contact=1"],
-                       capture_output=True, text=True, cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+                        "--out", str(tmp_path), "--quiet", "--set", "capillary_walls=1", "--set", "capillary_on_contact=1"],
+                       env=env, capture_output=True, text=True,
+                       cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     assert r.returncode == 0, r.stderr[-2000:]
     assert (tmp_path / "table.csv").read_text().count("\n") == 3
+    table = json.load(open(tmp_path / "table.json"))
+    assert table["devices"] == 2
+    # Explicit cases (paper Table 5's one-parameter sweeps), in the order given, not their product.
+    assert [os.path.basename(row["folder"]) for row in table["rows"]] == ["S0.02_theta40_h25", "S0.05_theta10_h75"]
+    s1 = json.load(open(tmp_path / "S0.05_theta10_h75" / "summary.json"))
+    assert s1["parameters"]["contact_angle"] == pytest.approx(math.radians(10.0))
+    assert s1["impact_velocity_m_per_s"] == pytest.approx(math.sqrt(2 * 9.81 * 0.75))
 
 
 @pytest.mark.slow

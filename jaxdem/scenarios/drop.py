@@ -26,7 +26,7 @@ from ..contact.capillary import vol_from_saturation
 from ..contact.mixing import sphere_mass
 from ..io import TrajectoryWriter, write_summary
 from ..neighbors import remap_history
-from ..batch import member as _member, run_batched, shard as _shard, stack as _stack
+from ..batch import member as _member, run_batched, shard as _shard, shard_count as _shard_count, stack as _stack
 from ..simulate import check_range, kinetic_energy, resolve_params, run
 from ..state import Status, make_state
 from ..walls import make_walls
@@ -353,6 +353,8 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
     the ring with its bridges on (all cases as one batch; the table's `plug.bonding` reports each
     case's coordination and kinetic energy after it). Writes `out/table.csv`, `out/table.json` and
     one folder per case (summary.json, trajectory.h5, top_view.png). Returns the table rows.
+    The batch is split over all devices when their number divides the case count (table.json's
+    `devices` says over how many it ran).
     """
     clock = Clock()
     if cases is not None:
@@ -497,7 +499,8 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
         wr.writeheader()
         wr.writerows(rows)
     write_summary(os.path.join(out, "table.json"), {"rows": rows, "plug": stats, "wall_time_s": clock.elapsed(),
-                                                    "particle_steps_per_s": info["particle_steps_per_s"], "scale": scale})
+                                                    "particle_steps_per_s": info["particle_steps_per_s"], "scale": scale,
+                                                    "devices": _shard_count(len(cases))})
     return rows
 
 
