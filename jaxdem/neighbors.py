@@ -113,28 +113,30 @@ def _neighbor_fns(spec: NeighborSpec):
     )
 
 
-def _jaxmd_cutoff_and_box(spec: NeighborSpec):
+def _jaxmd_cutoff_and_box(spec: NeighborSpec, x64: bool):
     # As jax-md holds them: the box in float32, the cutoff (r_cutoff + dr_threshold) summed in
     # the default float precision.
-    dt = np.float64 if jax.config.jax_enable_x64 else np.float32
+    dt = np.float64 if x64 else np.float32
     box = (np.asarray(spec.box_hi, float) - np.asarray(spec.box_lo, float)).astype(np.float32)
     return np.asarray(dt(spec.cutoff) + dt(spec.skin)), box
 
 
 @functools.lru_cache(maxsize=64)
 def _cell_fns(spec: NeighborSpec, x64: bool):
-    """jax-md's cell-list functions for this box and cutoff and the grid its allocate counts cell
-    occupancy on (None when the box is too small for a cell list: jax-md then tests all pairs)."""
+    """(jax-md's cell-list functions for this box and cutoff, the cells per side and cell size [m]
+    of the grid its allocate counts occupancy on, jax-md's cutoff [m]); the first three are None
+    when the box is too small for a cell list (jax-md then tests all pairs)."""
     from jax_md import partition
 
-    cutoff, box = _jaxmd_cutoff_and_box(spec)
+    cutoff, box = _jaxmd_cutoff_and_box(spec, x64)
     if not np.all(cutoff < box / 3.0):
-        return None, None, None
+        return None, None, None, float(cutoff)
     # jax-md's allocate counts the occupancy on the grid of its own enlarged cell size, which
     # float32 rounding can make one cell coarser than the grid it then fills.
     _, size, _, _ = partition._cell_dimensions(3, box.reshape(1, -1), cutoff)
     _, size2, cps2, _ = partition._cell_dimensions(3, box.reshape(1, -1), size)
-    return partition.cell_list(box, cutoff, 1.25), np.asarray(cps2).reshape(-1), np.asarray(size2).reshape(-1)
+    return (partition.cell_list(box, cutoff, 1.25), np.asarray(cps2).reshape(-1), np.asarray(size2).reshape(-1),
+            float(cutoff))
 
 
 def _allocate_candidates(shifted, spec: NeighborSpec, extra: int):
@@ -153,7 +155,7 @@ def _allocate_candidates(shifted, spec: NeighborSpec, extra: int):
 
     key = _fns_key(spec)
     fns = _neighbor_fns(key)
-    cell_fns, cps, size = _cell_fns(key, bool(jax.config.jax_enable_x64))
+    cell_fns, cps, size, cutoff = _cell_fns(key, bool(jax.config.jax_enable_x64))
     N = shifted.shape[0]
     if cell_fns is None:
         C, width = None, N * N
@@ -166,7 +168,7 @@ def _allocate_candidates(shifted, spec: NeighborSpec, extra: int):
     template = partition.NeighborList(
         jnp.full((2, width), N, jnp.int32), jnp.full_like(shifted, jnp.inf),
         partition.PartitionError(jnp.zeros((), jnp.uint8)), C, width, partition.OrderedSparse,
-        float(spec.cutoff + spec.skin), cell_fns, fns.update)
+        cutoff, cell_fns, fns.update)
     nl = _update_candidates(template, shifted)
     idx = np.asarray(nl.idx)
     occupancy = int(np.sum(idx[0] < N))
