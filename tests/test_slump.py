@@ -24,6 +24,27 @@ def test_tiny_slump_collapses_and_writes_contract(tmp_path):
         assert os.path.getsize(tmp_path / name) > 100
     saved = json.load(open(tmp_path / "summary.json"))
     assert saved["target"]["pile_height_mm"] == 7.0 and "radial_profile_mm" in saved
+    assert 0 < saved["max_overlap_over_smaller_radius"] < 0.05
+
+
+def test_max_overlap_over_the_pair_list_equals_brute_force():
+    from jaxdem.state import make_state
+
+    rng = np.random.default_rng(3)
+    g = np.arange(4) * 0.37e-3  # spacing below 2 r: every lattice neighbour overlaps
+    x = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3) + 0.3e-3
+    x = x + rng.uniform(-2e-5, 2e-5, x.shape)
+    r = rng.uniform(0.18e-3, 0.2e-3, len(x))
+    state, _ = make_state(x, r, box_lo=(-1e-3,) * 3, box_hi=(3e-3,) * 3)
+    state = state.replace(active=state.active.at[5].set(False))
+    a = np.arange(len(r)) != 5
+    x, r = np.asarray(state.position, float), np.asarray(state.radius, float)
+    i, j = np.triu_indices(len(r), 1)
+    ok = a[i] & a[j]
+    i, j = i[ok], j[ok]
+    brute = np.max(np.maximum(r[i] + r[j] - np.linalg.norm(x[i] - x[j], axis=1), 0) / np.minimum(r[i], r[j]))
+    assert brute > 0.01
+    assert slump.max_overlap_ratio(state) == pytest.approx(brute, rel=1e-5)
 
 
 def test_levelling_keeps_pair_history_by_particle_identity():

@@ -143,6 +143,8 @@ def run_slump(out: str, scale: str = "small", seed: int = 0, dtype: str = "float
         "flank_window_mm": [window[0] * 1e3, window[1] * 1e3],
         "radial_profile_mm": {"r": (c * 1e3).tolist(), "height": [None if not np.isfinite(v) else v * 1e3 for v in h]},
         "kinetic_energy_J": float(ke_fn(state)), "at_rest": bool(float(ke_fn(state)) < rest),
+        # A softened grain (youngs_modulus) is a fair stand-in only while the overlaps stay small.
+        "max_overlap_over_smaller_radius": max_overlap_ratio(state),
         "tube_cleared": bool(float(state.time) - t_start > t_clear), "lost_particles": info["lost_particles"],
         "target": {"pile_height_mm": 7.0, "angle_of_repose_deg": 21.3, "angle_sd_deg": 0.9},
         "ls_dyna": {"pile_height_mm": 7.2, "angle_of_repose_deg": 23.1},
@@ -382,10 +384,19 @@ def lift(prepared: PreparedSlump, params, k: int, n_steps: int | None = None) ->
 
 
 def max_overlap_ratio(state: State) -> float:
-    """Largest grain-grain overlap as a fraction of the smaller radius (host, brute force)."""
-    x, r, a = np.asarray(state.position), np.asarray(state.radius), np.asarray(state.active)
-    x, r = x[a], r[a]
-    i, j = np.triu_indices(len(r), 1)
+    """Largest grain-grain overlap as a fraction of the smaller radius [-] (host, active grains).
+
+    Read over the state's pair list, which holds every touching pair of a state whose chunk did
+    not overflow (O(pairs): usable at full scale, where all N^2 pairs would not fit in memory)."""
+    x, r, a = np.asarray(state.position), np.asarray(state.radius), np.asarray(state.active, bool)
+    N = len(r)
+    i, j = np.asarray(state.pairs.i), np.asarray(state.pairs.j)
+    ok = (i < N) & (j < N)
+    i, j = i[ok], j[ok]
+    ok = a[i] & a[j]
+    i, j = i[ok], j[ok]
+    if len(i) == 0:
+        return 0.0
     d = r[i] + r[j] - np.linalg.norm(x[i] - x[j], axis=1)
     return float(np.max(np.maximum(d, 0) / np.minimum(r[i], r[j])))
 
