@@ -233,9 +233,9 @@ class _Progress:
             return
         el = _time.perf_counter() - self.t0
         rate = done * self.n / el if el > 0 else 0.0
-        eta = (self.total - done) * el / done if done else float("nan")
+        eta = f"{(self.total - done) * el / done:.0f} s" if done else "after the first chunk"
         sys.stderr.write(f"\r[{self.label}] step {done}/{self.total}  t = {sim_time * 1e3:.3f} ms  "
-                         f"{rate:.3g} particle-steps/s  ETA {eta:.0f} s {extra}   ")
+                         f"{rate:.3g} particle-steps/s  ETA {eta} {extra}   ")
         if done >= self.total:
             sys.stderr.write("\n")
         sys.stderr.flush()
@@ -278,6 +278,9 @@ def host_loop(state, config: Config, n_steps: int, chunk: int, *, advance_fn, gr
     written it. `state` may carry a leading batch axis (status bits are OR-ed over it).
     """
     prog = _Progress(n_steps, n_particles, progress, label)
+    # A first line before the first chunk (compilation + a chunk can take minutes at full scale).
+    if n_steps > 0:
+        prog(0, float(np.max(np.asarray(state.time))))
     done = 0
     regrows = 0
     t_start = _time.perf_counter()
