@@ -10,7 +10,12 @@ angle (soft estimators, the calibration's outputs, and the hard ones) and the la
 overlap after the lift, per E. The default E values are 70 MPa, 700 MPa and 7 GPa (the paper's
 70 GPa would take 32x the steps of 70 MPa per lift; not in the defaults).
 
-Usage: python calibration/stiffness_probe.py OUT.json [E1,E2,... [Pa]] [fricr:fricd]
+RELAX_MS > 0: before the lift each column first rests RELAX_MS [ms] in the standing tube at the
+new E (the resting overlaps of the 70 MPa column hold 1000x their elastic energy at 70 GPa,
+comparable to lifting each grain by a diameter: without the rest the column is kicked loose
+just as the tube starts to move). The rest's steps are not part of the lift's 69.2 ms.
+
+Usage: python calibration/stiffness_probe.py OUT.json [E1,E2,... [Pa]] [fricr:fricd] [RELAX_MS]
 """
 from __future__ import annotations
 
@@ -27,10 +32,13 @@ import jaxdem  # noqa: E402
 
 jaxdem.enable_float64()
 
+import dataclasses  # noqa: E402
+
+import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from jaxdem.scenarios import slump  # noqa: E402
-from jaxdem.simulate import resolve_params  # noqa: E402
+from jaxdem.simulate import advance, resolve_params  # noqa: E402
 
 out = sys.argv[1]
 moduli = [70e6, 700e6, 7e9]
@@ -39,13 +47,16 @@ if len(sys.argv) > 2:
 fricr, fricd = 0.1, 0.3
 if len(sys.argv) > 3:
     fricr, fricd = (float(v) for v in sys.argv[3].split(":"))
+relax_ms = float(sys.argv[4]) if len(sys.argv) > 4 else 0.0
+if relax_ms < 0:
+    raise ValueError(f"RELAX_MS = {relax_ms} [ms] must be >= 0")
 for E in moduli:
     if not E > 0:
         raise ValueError(f"Young's modulus E = {E} [Pa] must be > 0")
 t0 = time.time()
 prep = slump.prepare_columns(seeds=(0, 1, 2, 3), progress=False, **slump.CALIBRATION_SCALE)
 target, sigma = slump.calibration_target(prep.sv)
-res = {"fricr": fricr, "fricd": fricd, "prepared_at_youngs_modulus_Pa": slump.CALIBRATION_SCALE["youngs_modulus"],
+res = {"fricr": fricr, "fricd": fricd, "relax_ms_at_new_E": relax_ms, "prepared_at_youngs_modulus_Pa": slump.CALIBRATION_SCALE["youngs_modulus"],
        "target": target, "sigma": sigma, "preparation_wall_s": time.time() - t0, "columns": prep.describe(),
        "lift_and_settle_s": prep.t_clear + prep.settle_s, "rows": []}
 radius = prep.member(0).radius
@@ -55,20 +66,29 @@ for E in moduli:
     dt = float(params.dt)
     n_steps = int(math.ceil((prep.t_clear + prep.settle_s) / dt))
     ys, hard, over = [], [], []
+    n_relax = int(math.ceil(relax_ms * 1e-3 / dt))
     for k in range(prep.n_members):
         while True:
-            try:
-                s = slump.lift(prep, params, k, n_steps)
-                break
-            except slump.NeighbourOverflow:
+            s = prep.member(k)
+            if n_relax:
+                w = s.walls
+                s = advance(s.replace(walls=dataclasses.replace(w, cyl_velocity=jnp.zeros_like(w.cyl_velocity))),
+                            params, prep.config, jnp.asarray(n_relax, jnp.int32))
+                s = s.replace(walls=dataclasses.replace(s.walls, cyl_velocity=w.cyl_velocity))
+            s = advance(s, params, prep.config, jnp.asarray(n_steps, jnp.int32))
+            if int(s.status) & 1:
                 prep.grow(1.5)
+                continue
+            if int(s.status) & 2:
+                raise RuntimeError(f"member {k}: non-finite state at E = {E} Pa")
+            break
         ys.append(np.asarray(slump.measure_soft(s, prep.sv)))
         h = slump.measure_hard(s, prep.sv)
         hard.append([h["pile_height_mm"], h["angle_of_repose_deg"]])
         over.append(slump.max_overlap_ratio(s))
     y, hard = np.stack(ys), np.asarray(hard)
     n = len(y)
-    row = {"youngs_modulus_Pa": E, "time_step_s": dt, "steps": n_steps,
+    row = {"youngs_modulus_Pa": E, "time_step_s": dt, "steps": n_steps, "relax_steps": n_relax,
            "H_soft_mm": float(y[:, 0].mean()), "H_soft_se_mm": float(y[:, 0].std(ddof=1) / np.sqrt(n)),
            "angle_soft_deg": float(y[:, 1].mean()), "angle_soft_se_deg": float(y[:, 1].std(ddof=1) / np.sqrt(n)),
            "H_hard_mm": float(hard[:, 0].mean()), "angle_hard_deg": float(np.nanmean(hard[:, 1])),
