@@ -120,6 +120,15 @@ def coordination_number(position, radius, pairs_i, pairs_j, active=None) -> floa
     return float(counts[keep].mean()) if keep.any() else 0.0
 
 
+def max_overlap_ratio(position, radius, pairs_i, pairs_j, active=None) -> float:
+    """Largest grain-grain overlap over the smaller radius [-] (0 if nothing touches), from a pair
+    list (padding >= N ignored; a state's list holds every touching pair unless it overflowed).
+    Args: positions [m] (N, 3), radii [m] (N,), pair indices, optional active mask."""
+    x, r, i, j = _listed_pairs(position, radius, pairs_i, pairs_j, active)
+    d = r[i] + r[j] - np.linalg.norm(x[i] - x[j], axis=1)
+    return float(np.max(d / np.minimum(r[i], r[j]), initial=0.0))
+
+
 def capillary_binding_energy(position, radius, pairs_i, pairs_j, *, surface_tension, contact_angle, vol,
                              active=None) -> float:
     """Total work [J] to pull every grain-grain capillary bridge of a packing to rupture.

@@ -190,13 +190,7 @@ def _prepare_specimen(sv, params, dtype, seed, progress):
 
 
 def _max_overlap(state):
-    x, r = np.asarray(state.position), np.asarray(state.radius)
-    i, j = np.asarray(state.pairs.i), np.asarray(state.pairs.j)
-    ok = i < state.n
-    i, j = i[ok], j[ok]
-    d = np.linalg.norm(x[i] - x[j], axis=1)
-    ov = (r[i] + r[j] - d) / np.minimum(r[i], r[j])
-    return float(max(0.0, ov.max(initial=0.0)))
+    return measure.max_overlap_ratio(state.position, state.radius, state.pairs.i, state.pairs.j)
 
 
 def build_fem(sv, dtype):

@@ -384,21 +384,9 @@ def lift(prepared: PreparedSlump, params, k: int, n_steps: int | None = None) ->
 
 
 def max_overlap_ratio(state: State) -> float:
-    """Largest grain-grain overlap as a fraction of the smaller radius [-] (host, active grains).
-
-    Read over the state's pair list, which holds every touching pair of a state whose chunk did
-    not overflow (O(pairs): usable at full scale, where all N^2 pairs would not fit in memory)."""
-    x, r, a = np.asarray(state.position), np.asarray(state.radius), np.asarray(state.active, bool)
-    N = len(r)
-    i, j = np.asarray(state.pairs.i), np.asarray(state.pairs.j)
-    ok = (i < N) & (j < N)
-    i, j = i[ok], j[ok]
-    ok = a[i] & a[j]
-    i, j = i[ok], j[ok]
-    if len(i) == 0:
-        return 0.0
-    d = r[i] + r[j] - np.linalg.norm(x[i] - x[j], axis=1)
-    return float(np.max(np.maximum(d, 0) / np.minimum(r[i], r[j])))
+    """Largest grain-grain overlap over the smaller radius [-] of the active grains, read over the
+    state's pair list (`measure.max_overlap_ratio`; O(pairs), usable at full scale)."""
+    return measure.max_overlap_ratio(state.position, state.radius, state.pairs.i, state.pairs.j, state.active)
 
 
 class SlumpEnsemble:
