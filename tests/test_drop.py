@@ -36,6 +36,10 @@ def test_batched_sweep_matches_single_runs(tmp_path):
     assert rows[0]["VOL"] < rows[2]["VOL"]
     s0 = json.load(open(tmp_path / "sw" / rows[0]["folder"] / "summary.json"))
     assert s0["impact_velocity_m_per_s"] == pytest.approx(math.sqrt(2 * 9.81 * 0.25))
+    # The rest rule is translational (a spinning grain does not hold the run open).
+    assert 0 <= s0["translational_kinetic_energy_J"] <= s0["kinetic_energy_J"]
+    assert s0["at_rest"] == (s0["translational_kinetic_energy_J"]
+                             < s0["scenario_parameters"]["rest_ke_per_grain"] * s0["particle_count"])
     # The capillary binding at impact = the bridge work over ALL pairs of the first frame (brute
     # force: the wet pair list must hold every bridge), over 1/2 m v^2 of the grains.
     from jaxdem.contact import capillary_work

@@ -54,6 +54,9 @@ def test_cli_run_column_writes_contract(tmp_path):
               "parameters", "seed", "jaxdem_version", "coordination_number"):
         assert k in s
     assert s["particle_count"] == 150 and s["seed"] == 3 and s["parameters"]["fricr"] == pytest.approx(0.2)
+    # The rest rule is translational (a spinning grain does not hold the run open).
+    assert 0 <= s["translational_kinetic_energy_J"] <= s["kinetic_energy_J"]
+    assert s["at_rest"] == (s["translational_kinetic_energy_J"] < s["scenario_parameters"]["rest_ke_per_grain"] * 150)
     t = read_trajectory(str(out / "trajectory.h5"))
     assert t["position"].shape[1:] == (150, 3) and t["position"].shape[0] >= 2
     assert (out / "side_view.png").stat().st_size > 1000

@@ -16,7 +16,7 @@ import numpy as np
 from .. import __version__
 from .. import measure, packing
 from ..io import TrajectoryWriter, write_summary
-from ..simulate import kinetic_energy, resolve_params, run
+from ..simulate import kinetic_energy, resolve_params, run, translational_kinetic_energy
 from ..state import make_state
 from ..walls import make_walls
 from ._common import Clock, ScenarioParam, make_physics, prepare_out, resolve, side_view_png, split_overrides
@@ -28,7 +28,8 @@ PARAMETERS = {
     "distribution": ScenarioParam("river_sand", "river_sand", "-", "size distribution name (Table 4)"),
     "n_particles": ScenarioParam(0, 0, "-", "grain count; 0 = from fill_height at packing fraction 0.6"),
     "max_time": ScenarioParam(0.08, 0.12, "s", "longest simulated time"),
-    "rest_ke_per_grain": ScenarioParam(1e-12, 1e-13, "J", "run stops when the mean kinetic energy per grain falls below this"),
+    "rest_ke_per_grain": ScenarioParam(1e-12, 1e-13, "J", "run stops when the mean translational kinetic energy per "
+                                       "grain falls below this (a grain spinning in place keeps its rotational energy)"),
     "output_interval": ScenarioParam(2.0e-3, 2.0e-3, "s", "simulated time between trajectory frames"),
     "drop_velocity": ScenarioParam(0.3, 0.3, "m/s", "initial downward speed of the poured grains"),
 }
@@ -69,12 +70,15 @@ def run_column(out: str, scale: str = "small", seed: int = 0, dtype: str = "floa
     n_steps = int(math.ceil(sv["max_time"] / dt))
     n = state.n
     ke_fn = lambda s: kinetic_energy(s, params)
+    # Translational: a grain spinning about its contact normal is not resisted by any law here and
+    # would hold the total energy above the rest level until max_time.
+    rest_fn = lambda s: float(translational_kinetic_energy(s, params))
     rest = sv["rest_ke_per_grain"] * n
     with TrajectoryWriter(os.path.join(out, "trajectory.h5"), config, params, ke_fn,
                           extra_attrs={"scenario": "column", "scenario_parameters": sv}) as w:
         w.append(state)
         state, config, info = run(state, params, config, n_steps, chunk=chunk, on_chunk=w.append, progress=progress,
-                                  label=f"column {scale}", stop_when=lambda s: float(ke_fn(s)) < rest)
+                                  label=f"column {scale}", stop_when=lambda s: rest_fn(s) < rest)
     x, r, act = np.asarray(state.position), np.asarray(state.radius), np.asarray(state.active)
     R = 0.5 * sv["tube_diameter"]
     height = measure.column_height(x, r, act)
@@ -86,8 +90,8 @@ def run_column(out: str, scale: str = "small", seed: int = 0, dtype: str = "floa
         "packing_fraction": measure.packing_fraction_cylinder(x, r, R - float(r.max()), 2 * float(r.max()),
                                                               max(3 * float(r.max()), height - 2 * float(r.max())), act),
         "coordination_number": measure.coordination_number(x, r, state.pairs.i, state.pairs.j, act),
-        "kinetic_energy_J": float(ke_fn(state)),
-        "at_rest": bool(float(ke_fn(state)) < rest),
+        "kinetic_energy_J": float(ke_fn(state)), "translational_kinetic_energy_J": rest_fn(state),
+        "at_rest": bool(rest_fn(state) < rest),
         "lost_particles": info["lost_particles"], "status": info["status"],
         "wall_time_s": clock.elapsed(), "particle_steps_per_s": info["particle_steps_per_s"],
         "neighbour_regrows": info["regrows"],

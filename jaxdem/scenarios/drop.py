@@ -27,7 +27,7 @@ from ..contact.mixing import sphere_mass
 from ..io import TrajectoryWriter, write_summary
 from ..neighbors import remap_history
 from ..batch import member as _member, run_batched, shard as _shard, shard_count as _shard_count, stack as _stack
-from ..simulate import check_range, kinetic_energy, resolve_params, run
+from ..simulate import check_range, kinetic_energy, resolve_params, run, translational_kinetic_energy
 from ..state import Status, make_state
 from ..walls import make_walls
 from ._common import Clock, ScenarioParam, cache_path, make_physics, prepare_out, resolve, split_overrides
@@ -45,7 +45,8 @@ PARAMETERS = {
     "plate_size": ScenarioParam(0.12, 0.12, "m", "side of the square steel plate (domain); grains beyond are counted lost"),
     "prep_time": ScenarioParam(0.06, 0.08, "s", "settling time of the bonded plug in the ring"),
     "max_time": ScenarioParam(0.04, 0.3, "s", "longest simulated time after impact"),
-    "rest_ke_per_grain": ScenarioParam(1e-12, 1e-13, "J", "run stops when the mean kinetic energy per grain falls below this"),
+    "rest_ke_per_grain": ScenarioParam(1e-12, 1e-13, "J", "run stops when the mean translational kinetic energy per "
+                                       "grain falls below this (a grain spinning in place keeps its rotational energy)"),
     "output_interval": ScenarioParam(2.0e-3, 5.0e-3, "s", "simulated time between trajectory frames"),
     "capillary_walls": ScenarioParam(0, 0, "-", "1 = liquid bridges between grains and the plate too (sphere-plane, "
                                      "spec PHYSICS 3 option); 0 = grain-grain only, as LS-DYNA"),
@@ -205,11 +206,11 @@ def _bond(plug: Plug, sv, p_max, plist, dtype, progress, pair_capacity_factor) -
     clock = Clock()
     states = _shard(_stack([state] * len(plist)), len(plist))
     params_b = _shard(_stack(plist), len(plist))
-    ke_b = jax.jit(jax.vmap(kinetic_energy))
+    tke_b = jax.jit(jax.vmap(translational_kinetic_energy))
     rest = sv["rest_ke_per_grain"] * state.n
     states, config, info = run_batched(states, params_b, config, steps, chunk=_MAX_CHUNK,
                                        progress=progress, label="drop: bonding in the ring",
-                                       stop_when=lambda b: bool(np.all(np.asarray(ke_b(b, params_b)) < rest)))
+                                       stop_when=lambda b: bool(np.all(np.asarray(tke_b(b, params_b)) < rest)))
     out = []
     for k, p in enumerate(plist):
         mk = _member(states, k)
@@ -438,6 +439,8 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
     n = state0.n
     rest = sv["rest_ke_per_grain"] * n
     ke_b = jax.jit(jax.vmap(kinetic_energy))
+    # The rest rule is translational (see `simulate.translational_kinetic_energy`).
+    tke_b = jax.jit(jax.vmap(translational_kinetic_energy))
 
     every = max(1, int(round(sv["output_interval"] / dt)))
     # Chunks are short (progress, and an overflow re-runs only its chunk); a frame is written
@@ -463,20 +466,22 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
         write_frame(states)
     states, config, info = run_batched(states, params_b, config, n_steps, chunk=chunk,
                                        on_chunk=on_chunk, progress=progress, label="drop sweep",
-                                       stop_when=lambda b: bool(np.all(np.asarray(ke_b(b, params_b)) < rest)))
+                                       stop_when=lambda b: bool(np.all(np.asarray(tke_b(b, params_b)) < rest)))
     if count[0] % per_frame:
         write_frame(states)
     for w in writers:
         w.close()
     rows = []
     kes = np.asarray(ke_b(states, params_b))
+    tkes = np.asarray(tke_b(states, params_b))
     for k, ((s, a, h), v) in enumerate(zip(cases, vols)):
         m = _member(states, k)
         res = measure_pile(m.position, m.radius, m.active, sv["plate_size"])
         summary = {"scenario": "drop", "scale": scale, "seed": seed, "jaxdem_version": __version__, "dtype": dtype,
                    "saturation": s, "contact_angle_deg": a, "drop_height_cm": h, "impact_velocity_m_per_s": _impact_speed(h),
                    "VOL": v, **{k2: v2 for k2, v2 in stats.items()}, "time_step_s": dt, "steps": info["steps"],
-                   "simulated_time_s": float(m.time), "kinetic_energy_J": float(kes[k]), "at_rest": bool(kes[k] < rest),
+                   "simulated_time_s": float(m.time), "kinetic_energy_J": float(kes[k]),
+                   "translational_kinetic_energy_J": float(tkes[k]), "at_rest": bool(tkes[k] < rest),
                    "parameters": plist[k].to_dict(), "scenario_parameters": sv, **res,
                    "wall_time_s": clock.elapsed(), "particle_steps_per_s": info["particle_steps_per_s"],
                    "batch_size": len(cases), "status": Status.describe(int(m.status)),
@@ -493,7 +498,7 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
                      "grains_beyond_20mm": res["grains_beyond_20mm"],
                      "capillary_binding_over_impact_kinetic_energy":
                          (binding[k] or {}).get("capillary_binding_over_impact_kinetic_energy"),
-                     "lost_particles": res["lost_particles"], "at_rest": bool(kes[k] < rest), "folder": os.path.basename(folders[k])})
+                     "lost_particles": res["lost_particles"], "at_rest": bool(tkes[k] < rest), "folder": os.path.basename(folders[k])})
     with open(os.path.join(out, "table.csv"), "w", newline="") as f:
         wr = csv.DictWriter(f, fieldnames=list(rows[0]))
         wr.writeheader()
