@@ -210,9 +210,21 @@ def main(argv=None):
         TRUTH_ = truth_d
         path = os.path.join(a.out, f"synthetic_recovery{a.tag}.json")
         res = json.load(open(path)) if os.path.exists(path) else {"truth": TRUTH_, "runs": {}}
-        truth = np.array([TRUTH_[k] for k in model.names])
-        y = model.evaluate(truth)
-        meas = dict(zip(target, y.mean(0).tolist()))
+        same = (res.get("truth") == TRUTH_ and res.get("seeds") == list(seeds) and "measurements" in res
+                and res.get("scale", {}).get("scaled") == scale["scaled"])
+        if not same:
+            if res.get("runs"):
+                raise ValueError(f"{path} holds runs for truth {res.get('truth')}, seeds {res.get('seeds')} and another "
+                                 f"scale or settling time; give another --tag for truth {TRUTH_}")
+            res = {"truth": TRUTH_, "runs": {}}
+            truth = np.array([TRUTH_[k] for k in model.names])
+            y = model.evaluate(truth)
+            meas = dict(zip(target, y.mean(0).tolist()))
+        else:
+            # Re-evaluating the truth in another process can differ by the seed noise (the shared
+            # neighbour capacity may grow differently), so later starts fit the stored measurements.
+            meas, y = res["measurements"], np.asarray(res["measurement_members"])
+            print(f"[synthetic] reusing the stored measurements of {path}: {meas}", file=sys.stderr)
         res.update({"truth": TRUTH_, "measurements": meas, "measurement_members": y.tolist(), "sigma": sigma,
                     "scale": scale, "seeds": list(seeds)})
         for q in (int(i) for i in a.starts.split(",")):
@@ -220,7 +232,7 @@ def main(argv=None):
                     {"scale": scale, "seeds": list(seeds), "stage": f"synthetic recovery, start {q}", "truth": TRUTH_},
                     **fkw)
             u = s.get("fitted_uncertainty") or {}
-            res["runs"][str(q)] = {"start": STARTS[q], "fitted": s["fitted"], "achieved": s["achieved"],
+            res["runs"][str(q)] = {"start": STARTS[q], "measurements": meas, "fitted": s["fitted"], "achieved": s["achieved"],
                                    "simulations": s["simulations"], "loss_history": s["loss_history"],
                                    "fitted_uncertainty": u, "wall_time_s": s["wall_time_s"], "direction": a.direction,
                                    "error": {k: s["fitted"][k] - TRUTH_[k] for k in TRUTH_},
