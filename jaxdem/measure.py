@@ -10,7 +10,8 @@ import math
 
 import numpy as np
 
-__all__ = ["surface_tops", "pile_height", "radial_profile", "angle_of_repose", "coordination_number",
+__all__ = ["surface_tops", "pile_height", "radial_profile", "angle_of_repose", "equal_volume_cone_angle",
+           "coordination_number",
            "capillary_binding_energy",
            "packing_fraction_cylinder", "column_height"]
 
@@ -96,6 +97,22 @@ def angle_of_repose(centres, heights, lo: float = 0.2, hi: float = 0.8, min_heig
         return float("nan"), (float("nan"), float("nan"))
     slope, _ = np.polyfit(c[sel], h[sel], 1)
     return float(math.degrees(math.atan(-slope))), (float(c[sel].min()), float(c[sel].max()))
+
+
+def equal_volume_cone_angle(height, volume):
+    """Flank angle [deg] of the cone of height `height` [m] that holds `volume` [m3]:
+    tan(a) = sqrt(pi H^3 / (3 V)), from V = pi H^3 / (3 tan^2 a). Array-friendly.
+
+    A slump pile is a mass balance: with the tube's fill volume (bulk) and a conical shape, H
+    fixes the angle, so (H, angle) then carry one number, not two. Spec PHYSICS 9: the paper's
+    7.0 mm over the 14 x 8 mm tube's 1231.5 mm3 is a 28.4 deg cone, not 21.3 deg.
+    """
+    h = np.asarray(height, float)
+    v = np.asarray(volume, float)
+    if np.any(h < 0) or np.any(v <= 0):
+        raise ValueError(f"equal_volume_cone_angle: height {height} [m] must be >= 0 and volume {volume} [m3] > 0")
+    out = np.degrees(np.arctan(np.sqrt(np.pi * h**3 / (3.0 * v))))
+    return float(out) if out.ndim == 0 else out
 
 
 def _listed_pairs(position, radius, pairs_i, pairs_j, active=None):

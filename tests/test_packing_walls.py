@@ -98,6 +98,26 @@ def test_min_height_drops_a_monolayer_apron_from_the_flank_fit():
     assert np.isnan(measure.angle_of_repose(c, h, min_height=3e-3)[0])
 
 
+def test_equal_volume_cone_angle_closed_form():
+    # Spec PHYSICS 9: a 21.3 deg cone 7.0 mm high holds pi H^3 / (3 tan^2) = 2363 mm3; the 14 x 8
+    # mm tube's 1231.5 mm3 at 7.0 mm is a cone of atan(sqrt(pi H^3 / (3 V))) = 28.37 deg.
+    H = 7e-3
+    v_cone = math.pi * H**3 / (3 * math.tan(math.radians(21.3)) ** 2)
+    assert v_cone == pytest.approx(2363e-9, rel=1e-3)
+    assert measure.equal_volume_cone_angle(H, v_cone) == pytest.approx(21.3, abs=1e-9)
+    v_tube = math.pi * 7e-3**2 * 8e-3
+    assert measure.equal_volume_cone_angle(H, v_tube) == pytest.approx(28.372, abs=1e-3)
+    # On a sampled cone the flank fit agrees with the angle from H and the cone's volume.
+    x, r = _cone(25.0, H)
+    c, h = measure.radial_profile(x, r, bin_width=0.5e-3)
+    a, _ = measure.angle_of_repose(c, h)
+    v = math.pi * H**3 / (3 * math.tan(math.radians(25.0)) ** 2)
+    assert a == pytest.approx(measure.equal_volume_cone_angle(H, v), abs=0.5)
+    np.testing.assert_allclose(measure.equal_volume_cone_angle(np.array([0.0, H]), v), [0.0, 25.0], atol=1e-9)
+    with pytest.raises(ValueError, match="volume"):
+        measure.equal_volume_cone_angle(H, 0.0)
+
+
 def test_contiguous_height_ignores_a_cluster_in_flight():
     # A column of 10 touching grains (r = 0.1 mm) standing on the plate: 2 mm; a cluster of 3
     # above a 1 mm gap (after an impact) counts for the highest top but not for the stack.

@@ -27,6 +27,9 @@ def test_tiny_slump_collapses_and_writes_contract(tmp_path):
     assert 0 < saved["max_overlap_over_smaller_radius"] < 0.05
     assert "angle_above_monolayer_deg" in saved and len(saved["flank_window_above_monolayer_mm"]) == 2
     assert 0 <= saved["translational_kinetic_energy_J"] <= saved["kinetic_energy_J"]
+    v_fill = np.pi * (0.5 * saved["scenario_parameters"]["tube_diameter"]) ** 2 * saved["scenario_parameters"]["fill_height"]
+    assert saved["fill_volume_cone_angle_deg"] == pytest.approx(
+        np.degrees(np.arctan(np.sqrt(np.pi * (saved["pile_height_mm"] * 1e-3) ** 3 / (3 * v_fill)))), rel=1e-9)
 
 
 def test_max_overlap_over_the_pair_list_equals_brute_force():

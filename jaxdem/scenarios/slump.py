@@ -149,6 +149,10 @@ def run_slump(out: str, scale: str = "small", seed: int = 0, dtype: str = "float
         # The same fit without the one-grain apron of a spread pile (a diagnostic; see monolayer_height).
         "angle_above_monolayer_deg": angle_mono,
         "flank_window_above_monolayer_mm": [window_mono[0] * 1e3, window_mono[1] * 1e3],
+        # The flank a cone of this H holding the tube's fill volume would have: an angle close to it
+        # says the pile is a cone, whose H already fixes the angle (measure.equal_volume_cone_angle).
+        "fill_volume_cone_angle_deg": measure.equal_volume_cone_angle(
+            H_pile, math.pi * (0.5 * sv["tube_diameter"]) ** 2 * sv["fill_height"]),
         "radial_profile_mm": {"r": (c * 1e3).tolist(), "height": [None if not np.isfinite(v) else v * 1e3 for v in h]},
         "kinetic_energy_J": float(ke_fn(state)), "translational_kinetic_energy_J": rest_fn(state),
         "at_rest": bool(rest_fn(state) < rest),
