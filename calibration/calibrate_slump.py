@@ -55,10 +55,9 @@ def param_uncertainty(summary):
     Y = np.asarray(summary["achieved_members"])
     cov_y = np.cov(Y.T) / Y.shape[0]
     try:
-        Ji = np.linalg.inv(J)
+        cov_t = cal.parameter_covariance(J, cov_y, [summary["sigma"][k] for k in summary["target"]])
     except np.linalg.LinAlgError:
         return None
-    cov_t = Ji @ cov_y @ Ji.T
     return {"sd": dict(zip(summary["fitted"], np.sqrt(np.diag(cov_t)).tolist())),
             "correlation": float(cov_t[0, 1] / math.sqrt(cov_t[0, 0] * cov_t[1, 1])),
             "jacobian_condition_number": float(np.linalg.cond(J))}
@@ -165,6 +164,9 @@ def main(argv=None):
                          "the runs of the first ten sessions used 20)")
     ap.add_argument("--tag", default="", help="suffix of the result files of every stage (summary{tag}.json, "
                     "synthetic_*{tag}.json, grid_baseline{tag}.json): keeps earlier runs")
+    ap.add_argument("--lift-speeds", default=None,
+                    help="synthetic stage only: lift the same columns at each of these speeds [m/s] and fit H and the "
+                         "angle of every speed together, e.g. 0.1,0.02 (default: the scale's one speed)")
     a = ap.parse_args(argv)
     def parse_point(text, flag, base):
         out = dict(base)
@@ -187,10 +189,25 @@ def main(argv=None):
     seeds = tuple(int(s) for s in a.seeds.split(","))
     if not a.settle_ms >= 0:
         raise ValueError(f"--settle-ms = {a.settle_ms} [ms] must be >= 0")
+    speeds = None
+    if a.lift_speeds:
+        speeds = [float(v) for v in a.lift_speeds.split(",")]
+        if stages != {"synthetic"}:
+            raise ValueError(f"--lift-speeds {a.lift_speeds} applies to --stage synthetic only (the paper measured "
+                             f"one lift, at an unstated speed), got --stage {a.stage}")
+        for v in speeds:
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"--lift-speeds: {v} [m/s] must be > 0")
     prep = slump.prepare_columns(seeds=seeds, progress=False, settle_s=a.settle_ms * 1e-3, **slump.CALIBRATION_SCALE)
     prep_s = time.perf_counter() - clock
     model = slump.SlumpEnsemble(prep)
     target, sigma = targets(prep.sv)
+    if speeds:
+        # One model per speed on the same columns (common random numbers across speeds).
+        model = cal.StackedModel([slump.SlumpEnsemble(prep.with_lift(lift_speed=v, settle_s=a.settle_ms * 1e-3))
+                                  for v in speeds])
+        sigma = {f"{k}@{v:g}m/s": sigma[k] for v in speeds for k in sigma}
+        target = {f"{k}@{v:g}m/s": target[k] for v in speeds for k in target}
     scale = {"name": "calibration (reduced)", "overrides": slump.CALIBRATION_SCALE, **prep.describe(),
              "preparation_wall_time_s": prep_s, "machine": "2-core CPU (shared)", "dtype": "float64",
              "scaled": "tube 14->7 mm, fill 8->4 mm, grain diameters x2, E 70 GPa -> 70 MPa, lift 0.05 -> 0.1 m/s; "
@@ -211,7 +228,7 @@ def main(argv=None):
         path = os.path.join(a.out, f"synthetic_recovery{a.tag}.json")
         res = json.load(open(path)) if os.path.exists(path) else {"truth": TRUTH_, "runs": {}}
         same = (res.get("truth") == TRUTH_ and res.get("seeds") == list(seeds) and "measurements" in res
-                and res.get("scale", {}).get("scaled") == scale["scaled"])
+                and res.get("scale", {}).get("scaled") == scale["scaled"] and res.get("lift_speeds") == speeds)
         if not same:
             if res.get("runs"):
                 raise ValueError(f"{path} holds runs for truth {res.get('truth')}, seeds {res.get('seeds')} and another "
@@ -226,7 +243,7 @@ def main(argv=None):
             meas, y = res["measurements"], np.asarray(res["measurement_members"])
             print(f"[synthetic] reusing the stored measurements of {path}: {meas}", file=sys.stderr)
         res.update({"truth": TRUTH_, "measurements": meas, "measurement_members": y.tolist(), "sigma": sigma,
-                    "scale": scale, "seeds": list(seeds)})
+                    "scale": scale, "seeds": list(seeds), "lift_speeds": speeds})
         for q in (int(i) for i in a.starts.split(",")):
             s = fit(model, meas, sigma, STARTS[q], os.path.join(a.out, f"synthetic_start{q}{a.tag}.json"), a.max_iter,
                     {"scale": scale, "seeds": list(seeds), "stage": f"synthetic recovery, start {q}", "truth": TRUTH_},

@@ -38,7 +38,8 @@ from . import simulate
 from .state import Status
 
 __all__ = ["BoxTransform", "Overflow", "zero_tangent", "params_tangent", "jvp_run", "weighted_loss",
-           "crn_fd_jacobian", "jvp_jacobian", "calibrate", "grid_search", "write_json"]
+           "crn_fd_jacobian", "jvp_jacobian", "calibrate", "grid_search", "write_json", "StackedModel",
+           "parameter_covariance"]
 
 
 # ------------------------------------------------------------------ bounds
@@ -177,6 +178,53 @@ def weighted_loss(y, target, sigma) -> float:
     """sum_k ((y_k - target_k) / sigma_k)^2."""
     y, t, s = (np.asarray(a, float) for a in (y, target, sigma))
     return float(np.sum(((y - t) / s) ** 2))
+
+
+class StackedModel:
+    """Several experiments as one calibration model: `evaluate(theta)` returns the outputs of every
+    model side by side, (M, K_1 + K_2 + ...), for the same members (e.g. the same prepared slump
+    columns lifted at two speeds). One row is one member run through every experiment, so a
+    "simulation" counted by `calibrate` is len(models) runs here.
+    """
+
+    def __init__(self, models: Sequence):
+        models = list(models)
+        if not models:
+            raise ValueError("StackedModel needs at least one model")
+        names = {tuple(m.names) for m in models}
+        members = {m.n_members for m in models}
+        if len(names) != 1 or len(members) != 1:
+            raise ValueError(f"StackedModel: the models must calibrate the same parameters (got {sorted(names)}) "
+                             f"with the same number of members (got {sorted(members)})")
+        self.models = models
+        self.names = models[0].names
+
+    @property
+    def n_members(self) -> int:
+        return self.models[0].n_members
+
+    @property
+    def simulations(self) -> int:
+        return sum(m.simulations for m in self.models)
+
+    def evaluate(self, theta) -> np.ndarray:
+        return np.concatenate([np.asarray(m.evaluate(theta)) for m in self.models], axis=1)
+
+
+def parameter_covariance(jacobian, output_covariance, sigma):
+    """Linearised covariance of the weighted least-squares estimate [parameter units^2], (P, P).
+
+    The fit minimises sum ((y - t) / sigma)^2; near the minimum d theta = A^-1 J^T W d y with
+    W = diag(sigma^-2) and A = J^T W J, so Cov(theta) = A^-1 J^T W C W J A^-1 for the output
+    covariance C (K, K) (e.g. the ensemble mean's: member covariance / M). With K = P this is
+    J^-1 C J^-T. Raises numpy's LinAlgError when J^T W J is singular.
+    """
+    J = np.asarray(jacobian, float)
+    C = np.asarray(output_covariance, float)
+    W = np.diag(1.0 / np.asarray(sigma, float) ** 2)
+    Ai = np.linalg.inv(J.T @ W @ J)
+    B = Ai @ J.T @ W
+    return B @ C @ B.T
 
 
 def _clip_step(theta, h, bounds: BoxTransform):

@@ -134,6 +134,52 @@ def test_gauss_newton_direction_recovers_the_linear_model_in_a_few_iterations():
         cal.calibrate(m, target, {"H_mm": 0.1, "angle_deg": 0.9}, init, bounds, direction="newton", **kw)
 
 
+def test_stacked_model_fits_two_experiments_that_one_cannot_separate():
+    """Two linear 'experiments' each of rank 1 (outputs depend on one combination of the two
+    parameters, like a slump's H and angle tied by the pile's volume): neither alone identifies
+    the truth, the stack does, with Gauss-Newton."""
+    class Lin(_Quadratic):
+        def __init__(self, A):
+            super().__init__()
+            self.A, self.simulations = np.asarray(A, float), 0
+
+        def evaluate(self, theta):
+            self.simulations += self.n_members
+            return super().evaluate(theta)
+
+    a, b = Lin([[1.0, 1.0], [2.0, 2.0]]), Lin([[1.0, -1.0], [3.0, -3.0]])
+    st = cal.StackedModel([a, b])
+    truth = np.array([0.3, 0.6])
+    y = st.evaluate(truth)
+    assert y.shape == (3, 4) and st.simulations == 6
+    np.testing.assert_allclose(y[:, :2], a.evaluate(truth))
+    target = dict(zip(("H1", "a1", "H2", "a2"), y.mean(0)))
+    sigma = dict(zip(target, (0.1, 0.9, 0.1, 0.9)))
+    s = cal.calibrate(st, target, sigma, {"fricr": 0.1, "fricd": 0.3}, {"fricr": (0.005, 1.0), "fricd": (0.01, 1.5)},
+                      fd_steps={"fricr": 0.25, "fricd": 0.25}, direction="gauss_newton", max_iter=12, loss_tol=1e-10,
+                      progress=False, fitted="last")
+    assert s["fitted"]["fricr"] == pytest.approx(0.3, abs=1e-4) and s["fitted"]["fricd"] == pytest.approx(0.6, abs=1e-4)
+    with pytest.raises(ValueError, match="same"):
+        class Other(Lin):
+            names = ("fricr", "fric")
+        cal.StackedModel([a, Other([[1.0, 0.0], [0.0, 1.0]])])
+
+
+def test_parameter_covariance_closed_forms():
+    rng = np.random.default_rng(0)
+    J = rng.normal(size=(2, 2))
+    C = np.array([[0.04, 0.01], [0.01, 0.09]])
+    Ji = np.linalg.inv(J)
+    np.testing.assert_allclose(cal.parameter_covariance(J, C, [0.3, 2.0]), Ji @ C @ Ji.T, rtol=1e-10)
+    # One parameter measured twice with independent errors c1, c2 and weights 1/sigma^2 = 1/c:
+    # the inverse-variance weighted mean, variance 1 / (1/c1 + 1/c2).
+    c1, c2 = 0.04, 0.01
+    v = cal.parameter_covariance(np.array([[1.0], [1.0]]), np.diag([c1, c2]), [c1**0.5, c2**0.5])
+    assert v[0, 0] == pytest.approx(1.0 / (1.0 / c1 + 1.0 / c2), rel=1e-12)
+    with pytest.raises(np.linalg.LinAlgError):
+        cal.parameter_covariance(np.array([[1.0, 1.0], [2.0, 2.0]]), C, [1.0, 1.0])
+
+
 def test_no_recompilation_across_calibration_iterations(tiny, tmp_path):
     from jaxdem.scenarios import slump
 
