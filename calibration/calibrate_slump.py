@@ -7,7 +7,9 @@ One command (about 1.5-2 h on 2 shared CPU cores; every stage writes its JSON in
 Stages (`--stage`, comma-separated): `study` (single-trajectory forward-mode derivatives vs
 common-random-number central finite differences of the ensemble mean, at 4 horizons, several
 steps), `real` (fit to the paper's target at the reduced scale), `synthetic` (recover known
-parameters from 3 starts), `grid` (baseline: grid search with the real fit's simulation budget).
+parameters from the `--starts` given; `--lift-speeds 0.1,0.02` fits H and the angle at several lift
+speeds of the same columns together), `grid` (baseline: grid search with the real fit's
+simulation budget).
 Scale: `jaxdem.scenarios.slump.CALIBRATION_SCALE` (see calibration/README.md for what is scaled).
 """
 

@@ -78,7 +78,7 @@ def mid_points():
         v = math.pi * (0.5 * sv["tube_diameter"]) ** 2 * sv["fill_height"]
         H = d["pile_height_mm"]
         cone = equal_volume_cone_angle(H * 1e-3, v)
-        rows.append({"folder": os.path.basename(os.path.dirname(f)), "fricr": p["fricr"], "fricd": p["fricd"],
+        rows.append({"folder": os.path.basename(os.path.dirname(f)), "seed": d.get("seed"), "fricr": p["fricr"], "fricd": p["fricd"],
                      "lift_speed_m_per_s": sv["lift_speed"], "simulated_time_s": d["simulated_time_s"],
                      "at_rest": d.get("at_rest"), "H_mm": H, "angle_deg": d["angle_of_repose_deg"],
                      "angle_above_monolayer_deg": d.get("angle_above_monolayer_deg"),
