@@ -32,7 +32,20 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 
+from jaxdem.calibrate import weighted_loss  # noqa: E402
 from jaxdem.measure import equal_volume_cone_angle  # noqa: E402
+from jaxdem.scenarios import slump  # noqa: E402
+
+
+def _scale(tube_diameter, fill_height):
+    """(fill volume [mm3], target (H [mm], angle [deg]), sigma) of a tube: `slump.calibration_target`."""
+    t, sg = slump.calibration_target({"fill_height": fill_height})
+    v = math.pi * (0.5 * tube_diameter * 1e3) ** 2 * fill_height * 1e3
+    return v, (t["H_mm"], t["angle_deg"]), (sg["H_mm"], sg["angle_deg"])
+
+
+V_CAL, T_CAL, S_CAL = _scale(slump.CALIBRATION_SCALE["tube_diameter"], slump.CALIBRATION_SCALE["fill_height"])
+V_PAPER, T_PAPER, S_PAPER = _scale(slump.PARAMETERS["tube_diameter"].full, slump.PARAMETERS["fill_height"].full)
 
 
 def calibration_points():
@@ -84,7 +97,7 @@ def mid_points():
                      "angle_above_monolayer_deg": d.get("angle_above_monolayer_deg"),
                      "fill_volume_cone_angle_deg": cone, "angle_minus_cone_deg": d["angle_of_repose_deg"] - cone,
                      "run_to_rest": sv["max_time"] >= 0.3 and bool(d.get("tube_cleared")),
-                     "loss_vs_paper_target": ((H - 7.0) / (0.9 / 21.3 * 7.0)) ** 2 + ((d["angle_of_repose_deg"] - 21.3) / 0.9) ** 2})
+                     "loss_vs_paper_target": weighted_loss([H, d["angle_of_repose_deg"]], T_PAPER, S_PAPER)})
     return rows
 
 
@@ -93,7 +106,7 @@ def _spread(v):
     return {"mean": float(v.mean()), "sd": float(v.std(ddof=1)), "min": float(v.min()), "max": float(v.max()), "n": int(v.size)}
 
 
-def best_on_cone(volume_mm3, target=(7.0, 21.3), sigma=(0.9 / 21.3 * 7.0, 0.9), offset=0.0):
+def best_on_cone(volume_mm3, target=T_PAPER, sigma=S_PAPER, offset=0.0):
     H = np.linspace(0.5 * target[0], 1.5 * target[0], 20001)
     a = equal_volume_cone_angle(H * 1e-3, volume_mm3 * 1e-9) + offset
     loss = ((H - target[0]) / sigma[0]) ** 2 + ((a - target[1]) / sigma[1]) ** 2
@@ -110,11 +123,10 @@ def main(out):
     use = H > 1.5
     coef = np.polyfit(H[use], A[use], 3)
     res = A - np.polyval(coef, H)
-    v_cal = math.pi * 3.5**2 * 4.0
-    g_target = float(np.polyval(coef, 3.5))
-    tgt_sigma = (0.9 / 21.3 * 3.5, 0.9)
+    v_cal, tgt, tgt_sigma = V_CAL, T_CAL, S_CAL
+    g_target = float(np.polyval(coef, tgt[0]))
     Hs = np.linspace(H[use].min(), H[use].max(), 2001)
-    lossc = ((Hs - 3.5) / tgt_sigma[0]) ** 2 + ((np.polyval(coef, Hs) - 21.3) / tgt_sigma[1]) ** 2
+    lossc = ((Hs - tgt[0]) / tgt_sigma[0]) ** 2 + ((np.polyval(coef, Hs) - tgt[1]) / tgt_sigma[1]) ** 2
     kc = int(np.argmin(lossc))
     near = np.abs(H - 3.1) < 0.3
     cal = {
@@ -135,7 +147,7 @@ def main(out):
     mid = mid_points()
     slow = [m for m in mid if m["lift_speed_m_per_s"] == 0.1 and m["simulated_time_s"] < 0.31]
     d = np.array([m["angle_minus_cone_deg"] for m in slow])
-    v_mid = math.pi * 7.0**2 * 8.0
+    v_mid = V_PAPER
     rest = [m for m in mid if m["lift_speed_m_per_s"] == 0.1 and m["run_to_rest"]]
     paper = {"experiment": {"H_mm": 7.0, "angle_deg": 21.3}, "ls_dyna": {"H_mm": 7.2, "angle_deg": 23.1}}
     for v in paper.values():
