@@ -60,7 +60,8 @@ def main(argv=None) -> int:
     r.add_argument("--float64", action="store_true", help="run in double precision (default float32)")
     r.add_argument("--quiet", action="store_true", help="no progress output")
     r.add_argument("--resume", action="store_true", help="drop and slump: continue the run in --out from "
-                   "its checkpoint (same --set values; a larger max_time extends it)")
+                   "its checkpoint (same --set values; a larger max_time extends it; the slump also "
+                   "resumes a filling that was interrupted before the lift)")
     sw = sub.add_parser("sweep", help="batched sweep of a scenario (one compilation for all cases)",
                         formatter_class=argparse.RawDescriptionHelpFormatter, epilog=epilog)
     sw.add_argument("scenario", choices=["drop"])

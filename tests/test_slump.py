@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 
 import numpy as np
 import pytest
@@ -107,6 +108,52 @@ def test_rolling_law_switch_reaches_the_lift_config(monkeypatch):
                                  rolling_constant_torque=1, dtype="float32")
     assert seen == ["constant"] * 2  # settle and relax
     assert prep.config.rolling_law == "constant" and prep.sv["rolling_constant_torque"] == 1
+
+
+def test_slump_resumes_a_crashed_filling(tmp_path, monkeypatch):
+    """A crash during the filling (before the lift) loses at most one chunk: `resume` continues the
+    settle from the filling checkpoint and the run ends where the uninterrupted one ends; the
+    filling checkpoint is removed once the lift has its own; a fresh run ignores a stale one."""
+    from jaxdem import checkpoint as ck
+
+    monkeypatch.setattr(slump, "FILL_CHUNK", 400)
+    kw = dict(n_particles=120, prep_time=0.006, relax_time=0.0015, lift_speed=0.3, progress=False,
+              youngs_modulus=70e6, rest_ke_per_grain=1e-30, max_time=0.004)
+    ref = slump.run_slump(str(tmp_path / "ref"), **kw)
+    real_save, phases = ck.save, []
+
+    def crash_in_settle(path, members, meta):
+        real_save(path, members, meta)
+        phases.append(meta.get("phase"))
+        if phases.count("settle") == 2:
+            raise RuntimeError("simulated crash")
+
+    monkeypatch.setattr(slump._checkpoint, "save", crash_in_settle)
+    with pytest.raises(RuntimeError, match="simulated crash"):
+        slump.run_slump(str(tmp_path / "res"), **kw)
+    fill = tmp_path / "res" / "filling_checkpoint.npz"
+    assert fill.exists() and not (tmp_path / "res" / "checkpoint.npz").exists()
+    assert int(ck.load(str(fill))[0][0]["step"]) == 800
+    monkeypatch.setattr(slump._checkpoint, "save", real_save)
+    os.makedirs(tmp_path / "stale")
+    shutil.copy(fill, tmp_path / "stale" / "filling_checkpoint.npz")
+    with pytest.raises(ValueError, match="fricr"):
+        slump.run_slump(str(tmp_path / "res"), resume=True, **{**kw, "fricr": 0.5})
+    res = slump.run_slump(str(tmp_path / "res"), resume=True, **kw)
+    assert not fill.exists() and (tmp_path / "res" / "checkpoint.npz").exists()
+    assert res["particle_count"] == ref["particle_count"] and res["steps"] == ref["steps"]
+    assert res["pile_height_mm"] == pytest.approx(ref["pile_height_mm"], abs=1e-6)
+    from jaxdem.io import read_trajectory
+    a = read_trajectory(str(tmp_path / "ref" / "trajectory.h5"))
+    b = read_trajectory(str(tmp_path / "res" / "trajectory.h5"))
+    np.testing.assert_allclose(b["position"][-1], a["position"][-1], atol=1e-9)
+    # A fresh run starts over: a stale filling checkpoint (of another fricr: reading it would be
+    # refused) is removed, not read.
+    fresh = slump.run_slump(str(tmp_path / "stale"), **{**kw, "fricr": 0.5})
+    assert fresh["parameters"]["fricr"] == pytest.approx(0.5)
+    assert not (tmp_path / "stale" / "filling_checkpoint.npz").exists()
+    with pytest.raises(ValueError, match="resume"):
+        slump.run_slump(str(tmp_path / "none"), resume=True, **kw)
 
 
 def test_resumed_slump_ends_where_the_uninterrupted_run_ends(tmp_path):

@@ -13,6 +13,7 @@ import functools
 import json
 import math
 import os
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -98,9 +99,18 @@ def build(scale="small", seed=0, dtype="float32", progress=True, **overrides):
     return _build(scale, seed, dtype, progress, **overrides)[:4]
 
 
-def _build(scale="small", seed=0, dtype="float32", progress=True, **overrides):
+# Steps per host chunk of the filling (settle and relax): the filling checkpoint is written after each.
+FILL_CHUNK = 5000
+
+
+def _build(scale="small", seed=0, dtype="float32", progress=True, checkpoint: str | None = None,
+           resume: bool = False, **overrides):
     """`build`, and the set-up a resumed run needs to rebuild the same walls and domain:
-    {"tube_length": [m], "box_lo": [m], "box_hi": [m]}."""
+    {"tube_length": [m], "box_lo": [m], "box_hi": [m]}.
+
+    `checkpoint`: a file that receives the filling's complete state after every chunk (phase
+    'settle' or 'relax'); with `resume` and that file present, the filling continues from it (the
+    same physics and scenario only, as a lift checkpoint)."""
     sv, params = _inputs(scale, dtype, overrides)
     R, H = 0.5 * sv["tube_diameter"], sv["fill_height"]
     n = sv["n_particles"] or int(1.15 * packing.estimate_count(math.pi * R * R * H, "river_sand", scale=sv["size_scale"]))
@@ -109,21 +119,48 @@ def _build(scale="small", seed=0, dtype="float32", progress=True, **overrides):
     top = float(x[:, 2].max()) + 4 * rmax
     half = 0.5 * sv["plate_size"]
     kw = _state_kw(sv, (-half, -half, -2 * rmax), (half, half, top + H + 4 * rmax), dtype)
+    setup = {"tube_length": top, "box_lo": list(kw["box_lo"]), "box_hi": list(kw["box_hi"])}
     state, config = make_state(x, r, walls=_tube_walls(R, top), **kw)
     params = resolve_params(params, r)
     dt = float(params.dt)
+    phase = "settle"
+    if checkpoint is not None and resume and os.path.exists(checkpoint):
+        arrays, saved = _checkpoint.load(checkpoint)
+        check_resume_meta({k: saved.get(k) for k in ("scale", "seed", "dtype", "params", "scenario")},
+                          _resume_meta(scale, seed, dtype, params, sv), PARAMETERS, _RESUME_MAY_CHANGE, checkpoint)
+        a, phase = arrays[0], saved["phase"]
+        # The template fixes shapes, walls and history fields (after the levelling: fewer grains).
+        template, config = make_state(a["position"], a["radius"], walls=_tube_walls(R, top),
+                                      wall_overlap_tolerance=math.inf, **kw)
+        state, config = _checkpoint.restore_state(template, a, config)
+        if progress:
+            print(f"[slump] filling resumed from {checkpoint}: phase {phase}, step {int(state.step)}, "
+                  f"t = {float(state.time):.4g} s", file=sys.stderr)
+
+    def saver(ph):
+        if checkpoint is None:
+            return None
+        meta = {**_resume_meta(scale, seed, dtype, params, sv), "setup": setup, "time_step_s": dt, "phase": ph}
+        return lambda s: _checkpoint.save(checkpoint, [s], meta)
+
     ke = lambda s: float(kinetic_energy(s, params))  # the filling's stop rule: total energy, as before
     rest = sv["rest_ke_per_grain"] * n
-    state, config, _ = run(state, params, config, int(sv["prep_time"] / dt), chunk=5000, progress=progress,
-                           label="slump: settle", stop_when=lambda s: ke(s) < rest and float(s.time) > 0.01)
-    xs, rs = np.asarray(state.position), np.asarray(state.radius)
-    keep = (xs[:, 2] + rs <= H) & np.asarray(state.active)
-    if keep.sum() < 10:
-        raise ValueError(f"Only {int(keep.sum())} grains below fill_height = {H} m: pour more (n_particles)")
-    state, config = keep_subset(state, keep, _tube_walls(R, top), kw, params)
-    state, config, _ = run(state, params, config, int(sv["relax_time"] / dt), chunk=5000, progress=progress,
-                           label="slump: relax")
-    return state, config, params, sv, {"tube_length": top, "box_lo": list(kw["box_lo"]), "box_hi": list(kw["box_hi"])}
+    if phase == "settle":
+        # Counted from step 0 of the pour, so a resumed settle stops where the uninterrupted one would.
+        n_settle = max(0, int(sv["prep_time"] / dt) - int(state.step))
+        state, config, _ = run(state, params, config, n_settle, chunk=FILL_CHUNK, progress=progress,
+                               label="slump: settle", on_chunk=saver("settle"),
+                               stop_when=lambda s: ke(s) < rest and float(s.time) > 0.01)
+        xs, rs = np.asarray(state.position), np.asarray(state.radius)
+        keep = (xs[:, 2] + rs <= H) & np.asarray(state.active)
+        if keep.sum() < 10:
+            raise ValueError(f"Only {int(keep.sum())} grains below fill_height = {H} m: pour more (n_particles)")
+        # The levelled column starts a new clock (step 0): the relax is counted from there.
+        state, config = keep_subset(state, keep, _tube_walls(R, top), kw, params)
+    n_relax = max(0, int(sv["relax_time"] / dt) - int(state.step))
+    state, config, _ = run(state, params, config, n_relax, chunk=FILL_CHUNK, progress=progress,
+                           label="slump: relax", on_chunk=saver("relax"))
+    return state, config, params, sv, setup
 
 
 # Stopping rules: a resumed run may change them, not the physics or the set-up.
@@ -161,18 +198,31 @@ def run_slump(out: str, scale: str = "small", seed: int = 0, dtype: str = "float
     """Run the slump test and write the output contract into `out`. Returns the summary dict.
 
     From the lift on, `out/checkpoint.npz` holds the complete state at every trajectory frame
-    (written atomically). `resume=True` continues the run in `out` from it: the same call, with a
-    larger `max_time` or another `rest_ke_per_grain` if wanted (any other change of physics or
-    scenario is refused, naming the field); the trajectory is continued in place."""
+    (written atomically); before it, during the filling, `out/filling_checkpoint.npz` holds it
+    after every chunk of `FILL_CHUNK` steps (removed once the lift's first frame is written).
+    `resume=True` continues the run in `out` from the lift checkpoint, or else from the filling
+    one: the same call, with a larger `max_time` or another `rest_ke_per_grain` if wanted (any
+    other change of physics or scenario is refused, naming the field); the trajectory is continued
+    in place. A fresh run (`resume=False`) removes both checkpoints of an earlier run in `out`."""
     clock = Clock()
     ckpt_path = os.path.join(out, "checkpoint.npz")
-    if resume:
-        if not os.path.exists(ckpt_path):
-            raise ValueError(f"Run field 'resume' = True but there is no checkpoint {ckpt_path}")
+    fill_path = os.path.join(out, "filling_checkpoint.npz")
+    if resume and not (os.path.exists(ckpt_path) or os.path.exists(fill_path)):
+        raise ValueError(f"Run field 'resume' = True but there is no checkpoint {ckpt_path} (lift) or {fill_path} "
+                         f"(filling)")
+    if resume and os.path.exists(ckpt_path):
         state, config, params, sv, setup, start = _restore(ckpt_path, scale, seed, dtype, overrides)
         t_start, step_start, t_resume = start["time"], start["step"], float(state.time)
     else:
-        state, config, params, sv, setup = _build(scale, seed, dtype, progress, **overrides)
+        # Validate before touching `out`; then the filling checkpoints itself (a long filling at
+        # the paper's E is not lost to a crash) and a fresh run never reads a stale one.
+        _inputs(scale, dtype, overrides)
+        prepare_out(out)
+        for stale in ((ckpt_path, fill_path) if not resume else ()):
+            if os.path.exists(stale):
+                os.remove(stale)
+        state, config, params, sv, setup = _build(scale, seed, dtype, progress, checkpoint=fill_path, resume=resume,
+                                                  **overrides)
         walls = state.walls
         # Start the lift: the tube gets its constant upward velocity.
         state = state.replace(walls=dataclasses.replace(
@@ -200,6 +250,8 @@ def run_slump(out: str, scale: str = "small", seed: int = 0, dtype: str = "float
     def frame(s, w):
         w.append(s)
         _checkpoint.save(ckpt_path, [s], meta)
+        if os.path.exists(fill_path):  # the lift's checkpoint supersedes the filling's
+            os.remove(fill_path)
 
     with TrajectoryWriter(os.path.join(out, "trajectory.h5"), config, params, ke_fn,
                           extra_attrs={"scenario": "slump", "scenario_parameters": sv}, append_after=t_resume) as w:
@@ -499,7 +551,13 @@ def measure_hard(state: State, sv: dict) -> dict:
     c, h = measure.radial_profile(x, r, act, bin_width=sv["profile_bin"])
     angle, window = measure.angle_of_repose(c, h)
     H = measure.pile_height(x, r, act, centre_radius=max(1.0e-3, 2 * float(r.max())))
-    return {"pile_height_mm": H * 1e3, "angle_of_repose_deg": angle, "flank_window_mm": [window[0] * 1e3, window[1] * 1e3]}
+    R_foot = measure.footprint_radius(x, r, act, fraction=0.99)
+    v_fill = math.pi * (0.5 * sv["tube_diameter"]) ** 2 * sv["fill_height"]
+    # Shape diagnostics as in run_slump's summary (base reading, profile exponent n).
+    return {"pile_height_mm": H * 1e3, "angle_of_repose_deg": angle, "flank_window_mm": [window[0] * 1e3, window[1] * 1e3],
+            "footprint_radius_mm": R_foot * 1e3,
+            "base_angle_deg": math.degrees(math.atan2(H, R_foot)) if R_foot > 0 else float("nan"),
+            "profile_exponent": float(measure.profile_exponent(H, R_foot, v_fill))}
 
 
 def lift(prepared: PreparedSlump, params, k: int, n_steps: int | None = None) -> State:
