@@ -10,6 +10,8 @@ steps), `real` (fit to the paper's target at the reduced scale), `synthetic` (re
 parameters from the `--starts` given; `--lift-speeds 0.1,0.02` fits H and the angle at several lift
 speeds of the same columns together), `grid` (baseline: grid search with the real fit's
 simulation budget).
+`--fix frics=1.5` holds other Params values fixed during every lift (here the wall's static limit;
+the columns are prepared at the defaults either way).
 Scale: `jaxdem.scenarios.slump.CALIBRATION_SCALE` (see calibration/README.md for what is scaled).
 """
 
@@ -143,6 +145,24 @@ def fit(model, target, sigma, init, out_path, max_iter, extra, lr0=0.5, decay=0.
     return s
 
 
+def parse_fixed(text: str) -> dict:
+    """`--fix` values {name: value}: Params fields other than the fitted ones, checked eagerly."""
+    from jaxdem.params import PARAM_UNITS, make_params
+
+    out = {}
+    for item in text.split(","):
+        if "=" not in item:
+            raise ValueError(f"--fix item {item!r} must be name=value, e.g. frics=1.5")
+        k, v = (t.strip() for t in item.split("=", 1))
+        if k in PAPER:
+            raise ValueError(f"--fix field {k!r} is fitted; fix other Params fields only")
+        if k not in PARAM_UNITS:
+            raise ValueError(f"--fix field {k!r} is not a Params field; one of {sorted(PARAM_UNITS)}")
+        out[k] = float(v)
+    make_params(**out)  # range checks with the field's name and unit
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--stage", default="all", help="study,real,synthetic,grid or all")
@@ -169,6 +189,9 @@ def main(argv=None):
     ap.add_argument("--lift-speeds", default=None,
                     help="synthetic stage only: lift the same columns at each of these speeds [m/s] and fit H and the "
                          "angle of every speed together, e.g. 0.1,0.02 (default: the scale's one speed)")
+    ap.add_argument("--fix", default=None,
+                    help="other Params values held fixed during every lift, e.g. frics=1.5 (the static wall limit; "
+                         "default: the paper's Table 3). The columns are prepared at the defaults either way")
     a = ap.parse_args(argv)
     def parse_point(text, flag, base):
         out = dict(base)
@@ -200,13 +223,15 @@ def main(argv=None):
         for v in speeds:
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"--lift-speeds: {v} [m/s] must be > 0")
+    fixed = parse_fixed(a.fix) if a.fix else {}
     prep = slump.prepare_columns(seeds=seeds, progress=False, settle_s=a.settle_ms * 1e-3, **slump.CALIBRATION_SCALE)
     prep_s = time.perf_counter() - clock
-    model = slump.SlumpEnsemble(prep)
+    model = slump.SlumpEnsemble(prep, fixed=fixed)
     target, sigma = targets(prep.sv)
     if speeds:
         # One model per speed on the same columns (common random numbers across speeds).
-        model = cal.StackedModel([slump.SlumpEnsemble(prep.with_lift(lift_speed=v, settle_s=a.settle_ms * 1e-3))
+        model = cal.StackedModel([slump.SlumpEnsemble(prep.with_lift(lift_speed=v, settle_s=a.settle_ms * 1e-3),
+                                                      fixed=fixed)
                                   for v in speeds])
         sigma = {f"{k}@{v:g}m/s": sigma[k] for v in speeds for k in sigma}
         target = {f"{k}@{v:g}m/s": target[k] for v in speeds for k in target}
@@ -214,7 +239,9 @@ def main(argv=None):
              "preparation_wall_time_s": prep_s, "machine": "2-core CPU (shared)", "dtype": "float64",
              "scaled": "tube 14->7 mm, fill 8->4 mm, grain diameters x2, E 70 GPa -> 70 MPa, lift 0.05 -> 0.1 m/s; "
                        "H target 7.0 mm -> 7.0/8.0 x fill = 3.5 mm, angle target 21.3 +- 0.9 deg kept; "
-                       f"measured {a.settle_ms:g} ms after the tube has cleared the pile"}
+                       f"measured {a.settle_ms:g} ms after the tube has cleared the pile"
+                       + (f"; lifted with {fixed} (columns prepared at the defaults)" if fixed else ""),
+             "fixed_during_lift": fixed}
     print(f"[prepare] {prep.describe()['grains_per_seed']} grains, {prep.n_steps} lift steps, {prep_s:.0f} s",
           file=sys.stderr)
     if "study" in stages:
