@@ -51,6 +51,8 @@ PARAM_UNITS: dict[str, tuple[str, str]] = {
     "frics": ("-", "particle-wall static friction coefficient"),
     "fricd": ("-", "particle-wall dynamic (sliding) friction coefficient"),
     "fricr_wall": ("-", "particle-wall rolling friction coefficient; NaN means 'use fricr'"),
+    "rolling_lever": ("m", "fixed rolling lever arm L: Mr = L FN (eq. (10) read literally, fricr as a length); "
+                           "NaN means off (Mr = fricr R_roll FN)"),
     "rdamp": ("-", "rolling damping, fraction of critical for the rolling spring (Ai et al. 2011)"),
     "NORMK": ("-", "normal stiffness penalty factor, eq. (4) (LS-DYNA default 0.01)"),
     "SHEARK": ("-", "tangential/normal stiffness ratio, eq. (6) (default 2/7)"),
@@ -79,6 +81,9 @@ class Params:
       frics: Particle-wall static friction [-].
       fricd: Particle-wall dynamic friction [-].
       fricr_wall: Particle-wall rolling friction [-]; NaN = same as `fricr`.
+      rolling_lever: Fixed rolling lever arm L [m]: Mr = L FN on every contact (particle-wall too,
+        unless `fricr_wall` is given), eq. (10) read literally with LS-DYNA's fricr as a length in
+        the model's units; NaN = off (Mr = fricr R_roll FN, spec PHYSICS 2).
       rdamp: Rolling-spring damping ratio [-] (Ai et al. 2011, type C model).
       NORMK: Normal stiffness factor [-], eq. (4).
       SHEARK: Kt/Kn [-], eq. (6).
@@ -100,6 +105,7 @@ class Params:
     frics: jax.Array
     fricd: jax.Array
     fricr_wall: jax.Array
+    rolling_lever: jax.Array
     rdamp: jax.Array
     NORMK: jax.Array
     SHEARK: jax.Array
@@ -127,6 +133,18 @@ class Params:
         """Particle-wall rolling coefficient [-]: `fricr_wall`, or `fricr` where that is NaN."""
         return jnp.where(jnp.isnan(self.fricr_wall), self.fricr, self.fricr_wall)
 
+    def rolling_coefficient(self, r_roll, wall: bool = False) -> jax.Array:
+        """Dimensionless rolling coefficient [-] of a contact with rolling radius `r_roll` [m], such
+        that Mr = coefficient * r_roll * FN: `rolling_lever / r_roll` where the lever is set (and,
+        on a wall, `fricr_wall` is not), else `fricr` (`fricr_wall` on a wall)."""
+        base = self.rolling_friction_wall() if wall else self.fricr
+        use = ~jnp.isnan(self.rolling_lever)
+        if wall:
+            use = use & jnp.isnan(self.fricr_wall)
+        # The double where keeps NaN out of the unused branch's derivative.
+        lever = jnp.where(use, self.rolling_lever, 0.0)
+        return jnp.where(use, lever / r_roll, base)
+
     def to_dict(self) -> dict[str, Any]:
         """Plain-Python values (for summary.json)."""
         out = {}
@@ -148,6 +166,7 @@ _DEFAULTS: dict[str, Any] = {
     "frics": 0.3,
     "fricd": 0.3,
     "fricr_wall": float("nan"),
+    "rolling_lever": float("nan"),
     "rdamp": 0.3,
     "NORMK": 0.01,
     "SHEARK": 2.0 / 7.0,
@@ -205,7 +224,7 @@ def validate_params(values: "dict[str, Any] | Params") -> None:
                 fail(name, v, "must be a finite vector of shape (3,)")
             continue
         x = _scalar(name, v)
-        if name in ("fricr_wall", "dt") and math.isnan(x):
+        if name in ("fricr_wall", "rolling_lever", "dt") and math.isnan(x):
             continue
         if not math.isfinite(x):
             fail(name, x, "must be finite")
@@ -215,7 +234,7 @@ def validate_params(values: "dict[str, Any] | Params") -> None:
             fail(name, x, "must lie in (-1, 0.5); at 0.5 the bulk modulus k = E/(3(1-2nu)) is infinite")
         if name in ("NDAMP", "TDAMP", "rdamp") and not (0.0 <= x <= 1.0):
             fail(name, x, "must lie in [0, 1] (fraction of critical damping)")
-        if name in ("fric", "fricr", "frics", "fricd", "fricr_wall", "surface_tension") and x < 0:
+        if name in ("fric", "fricr", "frics", "fricd", "fricr_wall", "rolling_lever", "surface_tension") and x < 0:
             fail(name, x, "must be >= 0")
         if name == "dt" and x <= 0:
             fail(name, x, "must be > 0")

@@ -307,3 +307,19 @@ def test_batched_overflow_regrows_and_matches_single_run():
     out, cfg2, info = batch.run_batched(states, pb, cfg, 2000, chunk=1000, progress=False)
     assert info["regrows"] >= 1 and cfg2.neighbors.pair_capacity > 8
     np.testing.assert_allclose(np.asarray(out.position[1]), np.asarray(ref.position), atol=1e-9)
+
+
+def test_resume_reads_a_params_field_the_checkpoint_lacks_as_its_default():
+    """A checkpoint written before a Params field existed (here: `rolling_lever`) resumes when the
+    call leaves the field at its default (NaN: off), and is refused, naming it, when it sets it."""
+    from jaxdem.params import make_params
+
+    sv = {k: getattr(p, "small") for k, p in drop.PARAMETERS.items() if k not in drop._RESUME_MAY_CHANGE}
+    params = make_params().to_dict()
+    meta = {"scale": "small", "dtype": "float32", "scenario": dict(sv), "params": params}
+    old = {**meta, "params": {k: v for k, v in params.items() if k != "rolling_lever"}}
+    drop.check_resume_meta(json.loads(json.dumps(old)), json.loads(json.dumps(meta)))
+    changed = {**meta, "params": make_params(rolling_lever=1e-4).to_dict()}
+    with pytest.raises(ValueError, match="rolling_lever"):
+        drop.check_resume_meta(json.loads(json.dumps(old)), json.loads(json.dumps(changed)))
+

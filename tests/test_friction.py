@@ -96,6 +96,19 @@ def test_sphere_rolls_above_atan_fricr_with_analytic_acceleration(law):
     assert abs(float(s.angular_velocity[0, 1])) * R == pytest.approx(abs(v2), rel=0.02)
 
 
+@pytest.mark.parametrize("law", ["spring", "constant"])
+def test_rolling_lever_holds_below_atan_L_over_r_and_rolls_above(law):
+    # rolling_lever L = 0.2 R on a plane (R_roll = r_p): Mr = L FN, hold angle atan(0.2) = 11.3
+    # deg whatever fricr says (here 0.1, 5.7 deg: overridden); above it a = 5/7 g (sin b - L/R cos b).
+    L = 0.2 * R
+    v1, v2, a, s = _on_incline(8.0, 8000, True, law, fricr=0.1, rolling_lever=L, frics=0.9, fricd=0.9)
+    assert abs(v2) < 1e-5 and abs(v2 - v1) < 1e-9, (v1, v2)
+    beta = 16.0
+    v1, v2, a, s = _on_incline(beta, 8000, True, law, fricr=0.1, rolling_lever=L, frics=0.9, fricd=0.9)
+    b = math.radians(beta)
+    assert a == pytest.approx(5.0 / 7.0 * 9.81 * (math.sin(b) - 0.2 * math.cos(b)), rel=0.02), a
+
+
 def _rolling_to_a_stop(law, steps):
     """A sphere launched rolling without slip on a level plate; its velocity [m/s] per chunk."""
     with jax.enable_x64(True):

@@ -65,7 +65,7 @@ def mix_particle_particle(r1, m1, r2, m2, params) -> ContactMix:
     i1 = s1 + m1 * r1 * r1
     i2 = s2 + m2 * r2 * r2
     rr = rolling_radius(r1, r2)
-    fricr = jnp.broadcast_to(params.fricr, kn.shape)
+    fricr = jnp.broadcast_to(params.rolling_coefficient(rr), kn.shape)
     return ContactMix(
         kn=kn,
         kt=params.SHEARK * kn,
@@ -87,7 +87,7 @@ def mix_particle_wall(r1, m1, params) -> ContactMix:
     """Mix a particle (radius [m], mass [kg]) with a rigid wall (spec PHYSICS 3)."""
     k = params.bulk_modulus()
     kn = k * r1 * params.NORMK
-    fricr = jnp.broadcast_to(params.rolling_friction_wall(), kn.shape)
+    fricr = jnp.broadcast_to(params.rolling_coefficient(r1, wall=True), kn.shape)
     return ContactMix(
         kn=kn,
         kt=params.SHEARK * kn,

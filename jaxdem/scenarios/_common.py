@@ -78,6 +78,16 @@ def check_resume_meta(saved: dict, meta: dict, table: dict[str, ScenarioParam], 
         scen.update({k: getattr(p, scale) for k, p in table.items()
                      if k not in scen and k in (meta.get("scenario") or {})})
     saved = {**saved, "scenario": {k: v for k, v in scen.items() if k not in may_change}}
+    # Likewise a Params field added after the checkpoint was written (e.g. rolling_lever): the
+    # run had its default, in the checkpoint's dtype.
+    if isinstance(saved.get("params"), dict) and isinstance(meta.get("params"), dict):
+        missing = [k for k in meta["params"] if k not in saved["params"]]
+        if missing:
+            import jax.numpy as jnp
+
+            dt = jnp.float64 if saved.get("dtype", meta.get("dtype")) == "float64" else jnp.float32
+            d = make_params(dtype=dt).to_dict()
+            saved = {**saved, "params": {**saved["params"], **{k: d.get(k) for k in missing}}}
     for k, v in meta.items():
         if json.dumps(saved.get(k), sort_keys=True) != json.dumps(v, sort_keys=True):
             diff = ""
