@@ -145,12 +145,15 @@ def _build(scale="small", seed=0, dtype="float32", progress=True, checkpoint: st
 
     ke = lambda s: float(kinetic_energy(s, params))  # the filling's stop rule: total energy, as before
     rest = sv["rest_ke_per_grain"] * n
+    settled = lambda s: ke(s) < rest and float(s.time) > 0.01
     if phase == "settle":
-        # Counted from step 0 of the pour, so a resumed settle stops where the uninterrupted one would.
+        # Counted from step 0 of the pour, so a resumed settle stops where the uninterrupted one
+        # would (also when the crash came after the stop rule held but before the levelling).
         n_settle = max(0, int(sv["prep_time"] / dt) - int(state.step))
+        if int(state.step) > 0 and settled(state):
+            n_settle = 0
         state, config, _ = run(state, params, config, n_settle, chunk=FILL_CHUNK, progress=progress,
-                               label="slump: settle", on_chunk=saver("settle"),
-                               stop_when=lambda s: ke(s) < rest and float(s.time) > 0.01)
+                               label="slump: settle", on_chunk=saver("settle"), stop_when=settled)
         xs, rs = np.asarray(state.position), np.asarray(state.radius)
         keep = (xs[:, 2] + rs <= H) & np.asarray(state.active)
         if keep.sum() < 10:
