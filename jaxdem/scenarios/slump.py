@@ -268,7 +268,6 @@ def run_slump(out: str, scale: str = "small", seed: int = 0, dtype: str = "float
     angle, window = measure.angle_of_repose(c, h)
     angle_mono, window_mono = measure.angle_of_repose(c, h, min_height=monolayer_height(r))
     H_pile = measure.pile_height(x, r, act, centre_radius=max(1.0e-3, 2 * float(r.max())))
-    R_foot = measure.footprint_radius(x, r, act, fraction=0.99)
     v_fill = math.pi * (0.5 * sv["tube_diameter"]) ** 2 * sv["fill_height"]
     summary = {
         "scenario": "slump", "scale": scale, "seed": seed, "jaxdem_version": __version__, "dtype": dtype,
@@ -283,13 +282,8 @@ def run_slump(out: str, scale: str = "small", seed: int = 0, dtype: str = "float
         # The flank a cone of this H holding the tube's fill volume would have: an angle close to it
         # says the pile is a cone, whose H already fixes the angle (measure.equal_volume_cone_angle).
         "fill_volume_cone_angle_deg": measure.equal_volume_cone_angle(H_pile, v_fill),
-        # The base holding 99 % of the grain volume, the angle atan(H / R) a reading from the
-        # pile's height and base would give, and the exponent n of the profile H (1 - r/R)^n
-        # with the fill's volume (1: a cone; > 1: concave). Diagnostics: the angle of repose
-        # stays the flank fit (spec PHYSICS 9); calibration/README.md, "The base angle".
-        "footprint_radius_mm": R_foot * 1e3,
-        "base_angle_deg": math.degrees(math.atan2(H_pile, R_foot)) if R_foot > 0 else float("nan"),
-        "profile_exponent": measure.profile_exponent(H_pile, R_foot, v_fill),
+        # Base, base angle and profile exponent: diagnostics; the angle of repose stays the flank fit.
+        **shape_diagnostics(x, r, act, H_pile, sv),
         "radial_profile_mm": {"r": (c * 1e3).tolist(), "height": [None if not np.isfinite(v) else v * 1e3 for v in h]},
         "kinetic_energy_J": float(ke_fn(state)), "translational_kinetic_energy_J": rest_fn(state),
         "at_rest": bool(rest_fn(state) < rest),
@@ -554,11 +548,18 @@ def measure_hard(state: State, sv: dict) -> dict:
     c, h = measure.radial_profile(x, r, act, bin_width=sv["profile_bin"])
     angle, window = measure.angle_of_repose(c, h)
     H = measure.pile_height(x, r, act, centre_radius=max(1.0e-3, 2 * float(r.max())))
+    return {"pile_height_mm": H * 1e3, "angle_of_repose_deg": angle, "flank_window_mm": [window[0] * 1e3, window[1] * 1e3],
+            **shape_diagnostics(x, r, act, H, sv)}
+
+
+def shape_diagnostics(x, r, act, H: float, sv: dict) -> dict:
+    """The base holding 99 % of the grain volume [mm], the angle atan(H / R) a reading from the
+    pile's height and base would give [deg], and the exponent n [-] of the profile H (1 - r/R)^n
+    holding the tube's fill (1: a cone; > 1: concave). Diagnostics beside the spec's flank fit
+    (PHYSICS 9); calibration/README.md, "The base angle". `H` [m]."""
     R_foot = measure.footprint_radius(x, r, act, fraction=0.99)
     v_fill = math.pi * (0.5 * sv["tube_diameter"]) ** 2 * sv["fill_height"]
-    # Shape diagnostics as in run_slump's summary (base reading, profile exponent n).
-    return {"pile_height_mm": H * 1e3, "angle_of_repose_deg": angle, "flank_window_mm": [window[0] * 1e3, window[1] * 1e3],
-            "footprint_radius_mm": R_foot * 1e3,
+    return {"footprint_radius_mm": R_foot * 1e3,
             "base_angle_deg": math.degrees(math.atan2(H, R_foot)) if R_foot > 0 else float("nan"),
             "profile_exponent": float(measure.profile_exponent(H, R_foot, v_fill))}
 
