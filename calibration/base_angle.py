@@ -85,6 +85,9 @@ def runs():
         body, base = _reading(H, Rb, v), _reading(H, R, v)
         rows.append({"folder": os.path.basename(folder), "source": src, "size_scale": sv["size_scale"],
                      "seed": d.get("seed"), "fricr": p["fricr"], "fricd": p["fricd"],
+                     # The wall law and the rolling law's reading, so that every row says what it ran.
+                     "frics": p.get("frics", 0.3), "fricr_wall": p.get("fricr_wall"),
+                     "rolling_lever": p.get("rolling_lever"),
                      "lift_speed_m_per_s": sv["lift_speed"], "simulated_time_s": d["simulated_time_s"],
                      "at_rest": d.get("at_rest"), "H_mm": H, "flank_angle_deg": d["angle_of_repose_deg"],
                      "footprint_radius_mm": R, **base,

@@ -48,8 +48,28 @@ V_CAL, T_CAL, S_CAL = _scale(slump.CALIBRATION_SCALE["tube_diameter"], slump.CAL
 V_PAPER, T_PAPER, S_PAPER = _scale(slump.PARAMETERS["tube_diameter"].full, slump.PARAMETERS["fill_height"].full)
 
 
+def iteration_points(it: dict) -> list:
+    """[(fricr, fricd, members)] of one stored fit iteration: its centre (where stored) and its FD points."""
+    th = [it["theta"]["fricr"], it["theta"]["fricd"]]
+    mem = it.get("members", {})
+    out = [(th[0], th[1], mem["centre"])] if "centre" in mem else []
+    for j, (k, step) in enumerate(zip(("fricr", "fricd"), it.get("fd_steps", []))):
+        for sgn in ("+", "-"):
+            if k + sgn in mem:
+                t = list(th)
+                t[j] += step if sgn == "+" else -step
+                out.append((t[0], t[1], mem[k + sgn]))
+    return out
+
+
+def fixed_during_lift(d: dict) -> dict:
+    """The Params values a stored fit held fixed during its lifts (`calibrate_slump.py --fix`)."""
+    return (d.get("scale") or {}).get("fixed_during_lift") or {}
+
+
 def calibration_points():
-    """(source, fricr, fricd, H [mm], angle [deg], angle SE [deg]) of every 4-seed mean at 80 ms."""
+    """(source, fricr, fricd, H [mm], angle [deg], angle SE [deg]) of every 4-seed mean at 80 ms
+    lifted with the paper's wall law (fits with `--fix` are left out)."""
     pts = []
 
     def add(src, th, members):
@@ -63,17 +83,10 @@ def calibration_points():
         # A fit over several lift speeds stores their outputs side by side: columns 0-1 are its first speed.
         if any("@" in k for k in d.get("target", {})) and not next(iter(d["target"])).endswith("@0.1m/s"):
             continue
-        for it in d.get("iterations", []):
-            th = [it["theta"]["fricr"], it["theta"]["fricd"]]
-            mem = it.get("members", {})
-            if "centre" in mem:
-                add(name, th, mem["centre"])
-            for k, step in zip(("fricr", "fricd"), it.get("fd_steps", [])):
-                for sgn in ("+", "-"):
-                    if k + sgn in mem:
-                        t = list(th)
-                        t[0 if k == "fricr" else 1] += step if sgn == "+" else -step
-                        add(name, t, mem[k + sgn])
+        if fixed_during_lift(d):
+            continue  # another wall law (e.g. frics 1.5): valley_region.py
+        for fr, fd, members in (p for it in d.get("iterations", []) for p in iteration_points(it)):
+            add(name, (fr, fd), members)
         for p in d.get("points", []):  # the grid
             pts.append((name, p["theta"]["fricr"], p["theta"]["fricd"], p["outputs"]["H_mm"],
                         p["outputs"]["angle_deg"], float("nan")))
@@ -90,6 +103,8 @@ def mid_points():
         sv, p = d["scenario_parameters"], d["parameters"]
         if abs(p.get("frics", 0.3) - 0.3) > 1e-6 or p.get("fricr_wall") is not None:
             continue  # the paper's wall law only (frics 0.3, wall rolling = fricr): others in base_angle.py
+        if p.get("rolling_lever") is not None:
+            continue  # eq. (10) read literally: its fricr is not the coefficient the rows list
         v = math.pi * (0.5 * sv["tube_diameter"]) ** 2 * sv["fill_height"]
         H = d["pile_height_mm"]
         cone = equal_volume_cone_angle(H * 1e-3, v)

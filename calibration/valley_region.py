@@ -26,6 +26,8 @@ import sys
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+from output_manifold import fixed_during_lift, iteration_points  # noqa: E402
 RES = os.path.join(HERE, "results")
 CHI2_2SIGMA_2DOF = 6.18
 FRICR_RANGE, FRICD_RANGE = (0.25, 1.0), (0.01, 0.7)  # where the surface is fitted and mapped
@@ -34,20 +36,13 @@ FRICR_RANGE, FRICD_RANGE = (0.25, 1.0), (0.01, 0.7)  # where the surface is fitt
 def points():
     """[(source, fricr, fricd, H_mm, angle_deg)]: 4-seed means lifted at frics = 1.5."""
     pts = []
-    files = sorted(glob.glob(os.path.join(RES, "*_rest80_frics1.5*.json")))
-    for f in files:
+    for f in sorted(glob.glob(os.path.join(RES, "*_rest80*.json"))):
         d = json.load(open(f))
-        name = os.path.basename(f)
-        for it in d.get("iterations", []):
-            th = [it["theta"]["fricr"], it["theta"]["fricd"]]
-            mem = it.get("members", {})
-            for j, (k, step) in enumerate(zip(("fricr", "fricd"), it.get("fd_steps", []))):
-                for sgn in ("+", "-"):
-                    if k + sgn in mem:
-                        t = list(th)
-                        t[j] += step if sgn == "+" else -step
-                        y = np.asarray(mem[k + sgn], float).mean(0)
-                        pts.append((name, t[0], t[1], float(y[0]), float(y[1])))
+        if fixed_during_lift(d) != {"frics": 1.5}:
+            continue
+        for fr, fd, members in (p for it in d.get("iterations", []) for p in iteration_points(it)):
+            y = np.asarray(members, float).mean(0)
+            pts.append((os.path.basename(f), fr, fd, float(y[0]), float(y[1])))
     probe = os.path.join(RES, "wall_static_probe_frics1.5.json")
     if os.path.exists(probe):
         for r in json.load(open(probe)).get("rows", []):
