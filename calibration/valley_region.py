@@ -53,6 +53,7 @@ def points():
 
 
 def design(fr, fd):
+    """Quadratic design matrix in (ln fricr, ln fricd), fricr and fricd [-] of any equal shape."""
     u, v = np.log(fr), np.log(fd)
     return np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], -1)
 
@@ -72,6 +73,9 @@ def fit_surface(pts):
 
 
 def region(coef, scatter, meas, sigma, marks):
+    """chi2 map of the surface `coef` against `meas` (H [mm], angle [deg]) with sigma^2 = scatter^2 +
+    sigma^2; the 2-sigma region's extent, fricd's interval per fricr, and chi2 at each of `marks`
+    {name: (fricr, fricd)}."""
     fr = np.exp(np.linspace(*np.log(FRICR_RANGE), 241))
     fd = np.exp(np.linspace(*np.log(FRICD_RANGE), 241))
     FR, FD = np.meshgrid(fr, fd, indexing="ij")
