@@ -126,13 +126,9 @@ def _build(scale="small", seed=0, dtype="float32", progress=True, checkpoint: st
     phase = "settle"
     if checkpoint is not None and resume and os.path.exists(checkpoint):
         arrays, saved = _checkpoint.load(checkpoint)
-        check_resume_meta({k: saved.get(k) for k in ("scale", "seed", "dtype", "params", "scenario")},
-                          _resume_meta(scale, seed, dtype, params, sv), PARAMETERS, _RESUME_MAY_CHANGE, checkpoint)
-        a, phase = arrays[0], saved["phase"]
-        # The template fixes shapes, walls and history fields (after the levelling: fewer grains).
-        template, config = make_state(a["position"], a["radius"], walls=_tube_walls(R, top),
-                                      wall_overlap_tolerance=math.inf, **kw)
-        state, config = _checkpoint.restore_state(template, a, config)
+        phase = saved["phase"]
+        state, config = _state_from_checkpoint(checkpoint, arrays[0], saved,
+                                               _resume_meta(scale, seed, dtype, params, sv), R, top, kw)
         if progress:
             print(f"[slump] filling resumed from {checkpoint}: phase {phase}, step {int(state.step)}, "
                   f"t = {float(state.time):.4g} s", file=sys.stderr)
@@ -184,16 +180,24 @@ def _restore(path, scale, seed, dtype, overrides):
     arrays, saved = _checkpoint.load(path)
     a, setup, start = arrays[0], saved["setup"], saved["lift_start"]
     params = resolve_params(params.replace(dt=jnp.asarray(saved["time_step_s"], params.dt.dtype)), a["radius"])
-    check_resume_meta({k: saved.get(k) for k in ("scale", "seed", "dtype", "params", "scenario")},
-                      _resume_meta(scale, seed, dtype, params, sv), PARAMETERS, _RESUME_MAY_CHANGE, path)
-    # The template only fixes shapes, walls and history fields; every value comes from the
-    # checkpoint (so the wall-overlap check of fresh input does not apply: the tube has moved).
-    template, config = make_state(a["position"], a["radius"], walls=_tube_walls(0.5 * sv["tube_diameter"],
-                                                                                 setup["tube_length"]),
-                                  wall_overlap_tolerance=math.inf,
-                                  **_state_kw(sv, setup["box_lo"], setup["box_hi"], dtype))
-    state, config = _checkpoint.restore_state(template, a, config)
+    state, config = _state_from_checkpoint(path, a, saved, _resume_meta(scale, seed, dtype, params, sv),
+                                           0.5 * sv["tube_diameter"], setup["tube_length"],
+                                           _state_kw(sv, setup["box_lo"], setup["box_hi"], dtype))
     return state, config, params, sv, setup, start
+
+
+def _state_from_checkpoint(path, a, saved, expected, tube_radius, tube_length, kw):
+    """(state, config) saved in the checkpoint `path` (its arrays `a`, its meta `saved`), if that
+    meta agrees with `expected` (`_resume_meta` of the resuming call; else `ValueError` naming the
+    field). `tube_radius`, `tube_length` [m] and the `_state_kw` `kw` rebuild the same walls and domain."""
+    check_resume_meta({k: saved.get(k) for k in ("scale", "seed", "dtype", "params", "scenario")},
+                      expected, PARAMETERS, _RESUME_MAY_CHANGE, path)
+    # The template only fixes shapes, walls and history fields (after the levelling: fewer grains);
+    # every value comes from the checkpoint, so the wall-overlap check of fresh input does not apply
+    # (the tube may have moved).
+    template, config = make_state(a["position"], a["radius"], walls=_tube_walls(tube_radius, tube_length),
+                                  wall_overlap_tolerance=math.inf, **kw)
+    return _checkpoint.restore_state(template, a, config)
 
 
 def run_slump(out: str, scale: str = "small", seed: int = 0, dtype: str = "float32", progress: bool = True,
