@@ -7,6 +7,7 @@ evaluated densely per (particle, wall). Both go through `jaxdem.contact.evaluate
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -15,6 +16,7 @@ from .contact import capillary as _cap
 from .contact.geometry import sphere_sphere
 from .contact.mixing import mix_particle_particle, mix_particle_wall, sphere_inertia, sphere_mass
 from .contact.model import evaluate
+from . import pair_kernel as _kernel
 from .walls import wall_geometry_entries
 
 __all__ = ["ForceResult", "compute_forces"]
@@ -49,84 +51,182 @@ class ForceResult:
     wall_entry_weights: jax.Array
 
 
-def compute_forces(state, params, config, dt) -> ForceResult:
-    """Contact forces and torques for `state` (traceable; `config` static)."""
-    N = state.n
-    x, v, w, r = state.position, state.velocity, state.angular_velocity, state.radius
-    m = sphere_mass(r, params.density)
+def law_dtype(config):
+    """dtype of the law arithmetic and of the per-contact history: float32 in the float32 and
+    mixed modes, float64 in the float64 mode (`jaxdem.state.Config.dtype`)."""
+    return jnp.float64 if config.dtype == "float64" else jnp.float32
+
+
+def _cast(tree, dtype):
+    return jax.tree_util.tree_map(lambda t: t.astype(dtype) if jnp.issubdtype(t.dtype, jnp.floating) else t, tree)
+
+
+def _pair_laws(config, x, v, w, r, m, i, j, history, params):
+    """The laws on every slot (i, j) of the pair list, summed per particle (pure JAX).
+
+    Geometry is computed in the particle dtype, the laws in `law_dtype(config)`: in the mixed
+    mode the overlap, far below float32's resolution of a coordinate for a resting contact,
+    comes from float64 positions. Returns (force and torque per particle (N, 6), new history,
+    largest overlap / smaller radius, touching pairs).
+    """
+    N = x.shape[0]
+    P, Q = x.dtype, law_dtype(config)
+    valid = i < N
+    ii = jnp.where(valid, i, 0)
+    jj = jnp.where(valid, j, 0)
     # One row gather per side instead of one per field: gathers dominate on CPU.
     packed = jnp.concatenate([x, v, w, r[:, None], m[:, None]], axis=1)
-    pl = state.pairs
-    valid = pl.i < N
-    ii = jnp.where(valid, pl.i, 0)
-    jj = jnp.where(valid, pl.j, 0)
     a, b = packed[ii], packed[jj]
     r1, r2 = a[:, 9], b[:, 9]
     geom = sphere_sphere(a[:, 0:3], a[:, 3:6], a[:, 6:9], r1, b[:, 0:3], b[:, 3:6], b[:, 6:9], r2)
-    mix = mix_particle_particle(r1, a[:, 10], r2, b[:, 10], params)
-    law = getattr(config, "capillary_law", "lsdyna")
-    rolling_law = getattr(config, "rolling_law", "spring")
-    on_contact = config.capillary and getattr(config, "capillary_on_contact", False)
+    overlap = geom.overlap
+    pq = _cast(params, Q)
+    r1q, r2q = r1.astype(Q), r2.astype(Q)
+    mix = mix_particle_particle(r1q, a[:, 10].astype(Q), r2q, b[:, 10].astype(Q), pq)
+    law = config.capillary_law
 
     def capillary(g):
-        return _cap.pair_force_fn(law)(-g.overlap, r1, r2, surface_tension=params.surface_tension,
-                                       contact_angle=params.contact_angle, vol=params.VOL)
+        return _cap.pair_force_fn(law)(-g.overlap, r1q, r2q, surface_tension=pq.surface_tension,
+                                       contact_angle=pq.contact_angle, vol=pq.VOL)
 
     def intact(g):
-        return -g.overlap <= _cap.rupture_distance(_cap.bridge_volume(r1, r2, params.VOL), params.contact_angle)
+        return -g.overlap <= _cap.rupture_distance(_cap.bridge_volume(r1q, r2q, pq.VOL), pq.contact_angle)
 
-    cap_fn = capillary if config.capillary else None
-    res = evaluate(geom, mix, state.pair_history, dt, rolling=config.rolling, rolling_law=rolling_law,
-                   capillary_fn=cap_fn, valid=valid, capillary_intact_fn=intact if on_contact else None)
+    on_contact = config.capillary and config.capillary_on_contact
+    res = evaluate(_cast(geom, Q), mix, history, pq.dt, rolling=config.rolling, rolling_law=config.rolling_law,
+                   capillary_fn=capillary if config.capillary else None, valid=valid,
+                   capillary_intact_fn=intact if on_contact else None)
     ft = jnp.concatenate([jnp.concatenate([res.force, res.torque1], 1), jnp.concatenate([-res.force, res.torque2], 1)])
-    acc = jax.ops.segment_sum(ft, jnp.concatenate([ii, jj]), N)
-    contact = valid & (geom.overlap > 0)
-    ratio = jnp.max(jnp.where(contact, geom.overlap / jnp.minimum(r1, r2), 0.0), initial=0.0)
-    n_contacts = jnp.sum(contact)
+    acc = jax.ops.segment_sum(ft.astype(P), jnp.concatenate([ii, jj]), N)
+    contact = valid & (overlap > 0)
+    ratio = jnp.max(jnp.where(contact, overlap / jnp.minimum(r1, r2), 0.0), initial=0.0)
+    return acc, res.history, ratio, jnp.sum(contact)
 
+
+def pair_reference(config, x, v, w, r, m, i, j, ht, hr, hs, params):
+    """Pure-JAX reference of `jaxdem.pair_kernel.pair_forces` (same arguments and results):
+    the pair pass without the bridge history (bridges acting by distance, as LS-DYNA)."""
+    history = {"tangential": ht, "rolling": hr, "sliding": hs, "bridge": jnp.zeros_like(hs)}
+    acc, h, ratio, count = _pair_laws(config, x, v, w, r, m, i, j, history, params)
+    return acc, h["tangential"], h["rolling"], h["sliding"], jnp.stack([ratio, count.astype(x.dtype)])
+
+
+def pair_pass(state, params, config, dt):
+    """Particle-particle forces and torques per particle (N, 6), new pair history, largest
+    overlap / smaller radius [-] and the number of touching pairs, by the compiled CPU kernel
+    where it implements the laws of `config` (`jaxdem.pair_kernel`), else by `pair_reference`."""
+    x, v, w, r = state.position, state.velocity, state.angular_velocity, state.radius
+    m = sphere_mass(r, params.density)
+    params = dataclasses.replace(params, dt=jnp.asarray(dt, params.dt.dtype))
+    pl = state.pairs
+    if config.capillary and config.capillary_on_contact:
+        return _pair_laws(config, x, v, w, r, m, pl.i, pl.j, state.pair_history, params)
+    h = state.pair_history
+    args = (x, v, w, r, m, pl.i, pl.j, h["tangential"], h["rolling"], h["sliding"], params)
+    reference = functools.partial(pair_reference, config)
+    if _kernel.supported(config):
+        acc, ht, hr, hs, stats = _kernel.pair_forces(*args, rolling=config.rolling, capillary=config.capillary,
+                                                     reference=reference)
+    else:
+        acc, ht, hr, hs, stats = reference(*args)
+    hist = {**h, "tangential": ht, "rolling": hr, "sliding": hs}
+    return acc, hist, stats[0], stats[1].astype(jnp.int32)
+
+
+def _wall_laws(config, x, v, w, r, m, active, wall_p, wall_w, history, walls, params):
+    """The laws on every (particle, wall) entry, summed per particle (pure JAX).
+
+    Only the entries within reach at the last rebuild are evaluated. Geometry in the particle
+    dtype, laws in `law_dtype(config)`. Returns (force and torque per particle (N, 6), new
+    history, force of each entry on its particle (E, 3), force of the particles on each wall
+    (W, 3), largest overlap / radius, barycentric weights of triangle entries (E, 3)).
+    """
+    N = x.shape[0]
+    P_, Q = x.dtype, law_dtype(config)
+    W = sum(walls.counts)
+    m = m.astype(P_)
+    packed = jnp.concatenate([x, v, w, r[:, None], m[:, None]], axis=1)
+    wvalid = wall_p < N
+    pp = jnp.where(wvalid, wall_p, 0)
+    c = packed[pp]
+    rw_p = c[:, 9]
+    wg, wok, wts = wall_geometry_entries(c[:, 0:3], c[:, 3:6], c[:, 6:9], rw_p, walls, wall_w)
+    wvalid = wvalid & wok & active[pp]
+    w_overlap = wg.overlap
+    P, C, T = walls.counts
+    if T:
+        wvalid = _one_triangle_contact(wvalid, w_overlap, pp, wall_w, P + C, walls.tri_surface)
+    pq = _cast(params, Q)
+    rw = rw_p.astype(Q)
+    wmix = mix_particle_wall(rw, c[:, 10].astype(Q), pq)
+    wcap = wintact = None
+    if config.capillary and config.capillary_walls:
+        # Sphere-plane bridges (R = 2 r, the grain's share of eq. 13), docs/physics.md.
+        def _wall_capillary(g):
+            return _cap.capillary_force_wall(-g.overlap, rw, surface_tension=pq.surface_tension,
+                                             contact_angle=pq.contact_angle, vol=pq.VOL, law=config.capillary_law)
+
+        wcap = _wall_capillary
+        if config.capillary_on_contact:
+            def _wall_bridge_intact(g):
+                return -g.overlap <= _cap.wall_rupture_distance(rw, pq.VOL, pq.contact_angle)
+
+            wintact = _wall_bridge_intact
+    wres = evaluate(_cast(wg, Q), wmix, history, pq.dt, rolling=config.rolling, rolling_law=config.rolling_law,
+                    valid=wvalid, capillary_fn=wcap, capillary_intact_fn=wintact)
+    wforce = wres.force.astype(P_)
+    acc = jax.ops.segment_sum(jnp.concatenate([wforce, wres.torque1.astype(P_)], 1), pp, N, indices_are_sorted=True)
+    entry_force = jnp.where(wvalid[:, None], wforce, 0.0)
+    wall_force = -jax.ops.segment_sum(wforce, wall_w, W)
+    wcontact = wvalid & (w_overlap > 0)
+    ratio = jnp.max(jnp.where(wcontact, w_overlap / rw_p, 0.0), initial=0.0)
+    weights = jnp.where((wall_w >= P + C)[:, None], wts, 0.0) if T else jnp.zeros((wall_p.shape[0], 3), P_)
+    return acc, wres.history, entry_force, wall_force, ratio, weights
+
+
+def wall_reference(config, acc, x, v, w, r, m, active, wall_p, wall_w, ht, hr, hs, walls, params):
+    """Pure-JAX reference of `jaxdem.pair_kernel.wall_forces` (same arguments and results)."""
+    history = {"tangential": ht, "rolling": hr, "sliding": hs, "bridge": jnp.zeros_like(hs)}
+    wacc, h, entry_force, wall_force, ratio, _ = _wall_laws(config, x, v, w, r, m, active, wall_p, wall_w, history,
+                                                            walls, params)
+    return acc + wacc, h["tangential"], h["rolling"], h["sliding"], entry_force, wall_force, ratio[None]
+
+
+def wall_pass(state, params, config, dt, acc):
+    """`acc` (N, 6) plus the particle-wall forces and torques per particle, new wall history, entry forces
+    (E, 3), wall forces (W, 3), largest overlap / radius and triangle weights (E, 3): by the
+    compiled kernel for planes and cylinders (`jaxdem.pair_kernel`), else by `_wall_laws`."""
+    x, v, w, r = state.position, state.velocity, state.angular_velocity, state.radius
+    m = sphere_mass(r, params.density)
+    params = dataclasses.replace(params, dt=jnp.asarray(dt, params.dt.dtype))
+    pl = state.pairs
+    h = state.wall_history
+    if _kernel.supported_walls(config, state.walls):
+        args = (acc, x, v, w, r, m, state.active, pl.wall_p, pl.wall_w, h["tangential"], h["rolling"], h["sliding"],
+                state.walls, params)
+        acc, ht, hr, hs, entry_force, wall_force, stats = _kernel.wall_forces(
+            *args, rolling=config.rolling, reference=functools.partial(wall_reference, config))
+        hist = {**h, "tangential": ht, "rolling": hr, "sliding": hs}
+        return acc, hist, entry_force, wall_force, stats[0], jnp.zeros_like(entry_force)
+    wacc, hist, entry_force, wall_force, ratio, weights = _wall_laws(config, x, v, w, r, m, state.active, pl.wall_p,
+                                                                     pl.wall_w, h, state.walls, params)
+    return acc + wacc, hist, entry_force, wall_force, ratio, weights
+
+
+def compute_forces(state, params, config, dt) -> ForceResult:
+    """Contact forces and torques for `state` (traceable; `config` static)."""
+    x = state.position
+    acc, pair_history, ratio, n_contacts = pair_pass(state, params, config, dt)
     W = sum(state.walls.counts)
+    E = state.pairs.wall_p.shape[0]
     wall_history = state.wall_history
     wall_force = jnp.zeros((W, 3), x.dtype)
-    E = pl.wall_p.shape[0]
     entry_force = jnp.zeros((E, 3), x.dtype)
     entry_weights = jnp.zeros((E, 3), x.dtype)
     if W:
-        # Only the (particle, wall) entries within reach at the last rebuild are evaluated.
-        wvalid = pl.wall_p < N
-        pp = jnp.where(wvalid, pl.wall_p, 0)
-        c = packed[pp]
-        rw = c[:, 9]
-        wg, wok, wts = wall_geometry_entries(c[:, 0:3], c[:, 3:6], c[:, 6:9], rw, state.walls, pl.wall_w)
-        wvalid = wvalid & wok & state.active[pp]
-        P, C, T = state.walls.counts
-        if T:
-            wvalid = _one_triangle_contact(wvalid, wg.overlap, pp, pl.wall_w, P + C, state.walls.tri_surface)
-        wmix = mix_particle_wall(rw, c[:, 10], params)
-        wcap = wintact = None
-        if config.capillary and getattr(config, "capillary_walls", False):
-            # Sphere-plane bridges (R = 2 r, the grain's share of eq. 13): spec PHYSICS 3 option.
-            def _wall_capillary(g):
-                return _cap.capillary_force_wall(-g.overlap, rw, surface_tension=params.surface_tension,
-                                                 contact_angle=params.contact_angle, vol=params.VOL, law=law)
-
-            wcap = _wall_capillary
-            if on_contact:
-                def _wall_bridge_intact(g):
-                    return -g.overlap <= _cap.wall_rupture_distance(rw, params.VOL, params.contact_angle)
-
-                wintact = _wall_bridge_intact
-        wres = evaluate(wg, wmix, state.wall_history, dt, rolling=config.rolling, rolling_law=rolling_law,
-                        valid=wvalid, capillary_fn=wcap, capillary_intact_fn=wintact)
-        acc = acc + jax.ops.segment_sum(jnp.concatenate([wres.force, wres.torque1], 1), pp, N,
-                                        indices_are_sorted=True)
-        wall_history = wres.history
-        entry_force = jnp.where(wvalid[:, None], wres.force, 0.0)
-        if T:
-            entry_weights = jnp.where((pl.wall_w >= P + C)[:, None], wts, 0.0)
-        wall_force = -jax.ops.segment_sum(wres.force, pl.wall_w, W)
-        wcontact = wvalid & (wg.overlap > 0)
-        ratio = jnp.maximum(ratio, jnp.max(jnp.where(wcontact, wg.overlap / rw, 0.0), initial=0.0))
-    return ForceResult(force=acc[:, 0:3], torque=acc[:, 3:6], pair_history=res.history, wall_history=wall_history,
+        acc, wall_history, entry_force, wall_force, wratio, entry_weights = wall_pass(state, params, config, dt, acc)
+        ratio = jnp.maximum(ratio, wratio)
+    return ForceResult(force=acc[:, 0:3], torque=acc[:, 3:6], pair_history=pair_history, wall_history=wall_history,
                        wall_force=wall_force, max_overlap_ratio=ratio, n_contacts=n_contacts,
                        wall_entry_force=entry_force, wall_entry_weights=entry_weights)
 

@@ -17,7 +17,7 @@ from . import neighbors as _nb
 from .contact.model import zero_history
 from .walls import Walls, cast_walls, make_walls
 
-__all__ = ["State", "Config", "Status", "make_state"]
+__all__ = ["State", "Config", "Status", "make_state", "DTYPES"]
 
 
 class Status:
@@ -51,7 +51,10 @@ class Config:
         `contact.rolling`. Walls use the same law.
       rotation: Integrate rotations (False locks them: clean sliding tests).
       capillary: Enable the capillary-bridge slot (Flores-Johnson et al. 2016, eqs. 11-13).
-      dtype: 'float32' or 'float64'.
+      dtype: 'float32', 'float64' or 'mixed': float64 positions, velocities and spins (the
+        overlap of a resting contact, ~1e-11 m, is below float32's resolution of a coordinate
+        of a few mm, 2.4e-10 m) with the contact laws and per-contact history in float32
+        (`jaxdem.forces.law_dtype`); 'float64' and 'mixed' need `jaxdem.enable_float64()`.
       capillary_law: "lsdyna" (eq. 11, default) or "rabinovich" (eq. 11 plus the contact-line
         term of Rabinovich et al. 2005; `contact.capillary.capillary_force_rabinovich`).
       capillary_on_contact: Bridges form only when two bodies touch and persist until the gap
@@ -116,12 +119,17 @@ class State:
         return dataclasses.replace(self, **kw)
 
 
+#: Values of `Config.dtype`.
+DTYPES = ("float32", "mixed", "float64")
+
+
 def _dtype(name: str):
-    if name not in ("float32", "float64"):
-        raise ValueError(f"Config field 'dtype' = {name!r} must be 'float32' or 'float64'")
-    if name == "float64" and not jax.config.jax_enable_x64:
-        raise ValueError("Config field 'dtype' = 'float64' needs jax_enable_x64: call jaxdem.enable_float64() first")
-    return jnp.float32 if name == "float32" else jnp.float64
+    """(state dtype, law and history dtype) of the precision mode `name`."""
+    if name not in DTYPES:
+        raise ValueError(f"Config field 'dtype' = {name!r} must be one of {DTYPES}")
+    if name != "float32" and not jax.config.jax_enable_x64:
+        raise ValueError(f"Config field 'dtype' = {name!r} needs jax_enable_x64: call jaxdem.enable_float64() first")
+    return (jnp.float32, jnp.float32) if name == "float32" else (jnp.float64, jnp.float32 if name == "mixed" else jnp.float64)
 
 
 def make_state(position, radius, *, velocity=None, angular_velocity=None, walls: Walls | None = None,
@@ -141,7 +149,7 @@ def make_state(position, radius, *, velocity=None, angular_velocity=None, walls:
       interaction_range: Largest gap at which a law acts [m] (capillary rupture distance).
       rolling, rotation, capillary: law switches (see `Config`).
       rolling_law: "spring" (default) or "constant" (see `Config`).
-      dtype: 'float32' (default) or 'float64'.
+      dtype: 'float32' (default), 'mixed' or 'float64' (see `Config`).
       wall_overlap_tolerance: Largest initial particle-wall overlap allowed, as a fraction of the
         particle radius [-].
       params: Optional `Params`; with `capillary=True` the interaction range is raised to the
@@ -154,7 +162,7 @@ def make_state(position, radius, *, velocity=None, angular_velocity=None, walls:
       ValueError naming the field, for negative radius, non-finite values, wrong shapes,
       particles starting inside a wall, or an invalid domain.
     """
-    dt = _dtype(dtype)
+    dt, law_dt = _dtype(dtype)
     x = np.asarray(position, dtype=float)
     r = np.asarray(radius, dtype=float)
     if x.ndim != 2 or x.shape[1] != 3:
@@ -245,8 +253,8 @@ def make_state(position, radius, *, velocity=None, angular_velocity=None, walls:
                     capillary_walls=bool(capillary_walls), rolling_law=rolling_law)
     state = State(
         position=xj, velocity=vj, angular_velocity=wj, radius=rj, active=active, walls=walls,
-        pairs=pairs, pair_history=zero_history((spec.pair_capacity,), dt),
-        wall_history=zero_history((spec.wall_capacity,), dt), wall_force=jnp.zeros((W, 3), dt),
+        pairs=pairs, pair_history=zero_history((spec.pair_capacity,), law_dt),
+        wall_history=zero_history((spec.wall_capacity,), law_dt), wall_force=jnp.zeros((W, 3), dt),
         time=jnp.zeros((), dt), step=jnp.zeros((), jnp.int32), status=jnp.zeros((), jnp.int32),
         external_force=jnp.zeros((N, 3), dt),
     )
