@@ -44,6 +44,31 @@ def _parse_sets(items) -> dict:
     return out
 
 
+#: Precision of `jaxdem run` by scenario: the quasi-static ones need float64 positions (a resting
+#: contact's overlap is below float32's resolution of a coordinate), the mixed mode gives them that
+#: at float32 law cost; the impacts stay in float32.
+DEFAULT_PRECISION = {"column": "mixed", "slump": "mixed", "drop": "float32", "shpb": "float32"}
+
+
+def _precision(parser, default: str) -> None:
+    parser.add_argument("--precision", choices=["float32", "mixed", "float64"], default=None,
+                        help=f"float32, mixed (float64 positions, float32 contact laws) or float64 (default: {default})")
+    parser.add_argument("--float64", action="store_true", help="same as --precision float64")
+
+
+def _resolve_precision(args) -> str:
+    chosen = getattr(args, "precision", None)
+    if getattr(args, "float64", False):
+        if chosen not in (None, "float64"):
+            raise ValueError(f"--float64 contradicts --precision {chosen}")
+        chosen = "float64"
+    if chosen:
+        return chosen
+    if args.command == "run":
+        return DEFAULT_PRECISION[args.scenario]
+    return {"bench": "mixed"}.get(args.command, "float32")
+
+
 def main(argv=None) -> int:
     epilog = _param_help()
     ap = argparse.ArgumentParser(prog="jaxdem", description="Differentiable DEM for dry and wet sand (JAX).",
@@ -57,7 +82,7 @@ def main(argv=None) -> int:
     r.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a parameter (repeatable)")
     r.add_argument("--seed", type=int, default=0, help="random seed of the specimen")
     r.add_argument("--out", required=True, help="output folder")
-    r.add_argument("--float64", action="store_true", help="run in double precision (default float32)")
+    _precision(r, "column and slump: mixed; drop and shpb: float32")
     r.add_argument("--quiet", action="store_true", help="no progress output")
     r.add_argument("--resume", action="store_true", help="drop and slump: continue the run in --out from "
                    "its checkpoint (same --set values; a larger max_time extends it; the slump also "
@@ -76,7 +101,7 @@ def main(argv=None) -> int:
     sw.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a parameter (repeatable)")
     sw.add_argument("--seed", type=int, default=0)
     sw.add_argument("--out", required=True, help="output folder (table.csv, table.json, one folder per case)")
-    sw.add_argument("--float64", action="store_true")
+    _precision(sw, "float32")
     sw.add_argument("--quiet", action="store_true")
     sw.add_argument("--resume", action="store_true", help="continue the sweep in --out from its checkpoint "
                     "(same cases and --set values; a larger max_time extends it)")
@@ -94,16 +119,16 @@ def main(argv=None) -> int:
     b = sub.add_parser("bench", help="time steady stepping of a settled column; prints one JSON line")
     b.add_argument("--particles", type=int, default=32000, help="number of grains (river sand, 14 mm tube)")
     b.add_argument("--steps", type=int, default=2000, help="timed steps")
-    b.add_argument("--float64", action="store_true", help="double precision")
-    b.add_argument("--liggghts-dump", default=None, help="start from a column settled by LIGGGHTS (text dump "
-                   "id radius x y z ...; see benchmarks/liggghts_dump.in) instead of preparing one (slow on a CPU: "
-                   "the 32,000-grain preparation takes hours there; it is cached in ~/.cache/jaxdem)")
+    _precision(b, "mixed")
+    b.add_argument("--settle-steps", type=int, default=2000, help="steps with jaxdem's laws before the timed ones")
+    b.add_argument("--liggghts-dump", default=None, help="start from a column LIGGGHTS settled (text dump "
+                   "id radius x y z ...; benchmarks/bench_vs_liggghts.py makes one) instead of the shipped one")
     args = ap.parse_args(argv)
     try:
-        if getattr(args, "float64", False):
+        dtype = _resolve_precision(args)
+        if dtype != "float32":
             from . import enable_float64
             enable_float64()
-        dtype = "float64" if getattr(args, "float64", False) else "float32"
         if args.command == "run":
             import importlib
 
@@ -172,7 +197,8 @@ def main(argv=None) -> int:
         elif args.command == "bench":
             from .bench import bench_main
 
-            print(json.dumps(bench_main(args.particles, args.steps, dtype, liggghts_dump=args.liggghts_dump)))
+            print(json.dumps(bench_main(args.particles, args.steps, dtype, settle_steps=args.settle_steps,
+                                        liggghts_dump=args.liggghts_dump, progress=not getattr(args, "quiet", False))))
     except ValueError as e:
         print(f"jaxdem: error: {e}", file=sys.stderr)
         return 2

@@ -85,7 +85,7 @@ def check_resume_meta(saved: dict, meta: dict, table: dict[str, ScenarioParam], 
         if missing:
             import jax.numpy as jnp
 
-            dt = jnp.float64 if saved.get("dtype", meta.get("dtype")) == "float64" else jnp.float32
+            dt = jnp.float32 if saved.get("dtype", meta.get("dtype")) == "float32" else jnp.float64
             d = make_params(dtype=dt).to_dict()
             saved = {**saved, "params": {**saved["params"], **{k: d.get(k) for k in missing}}}
     for k, v in meta.items():

@@ -231,7 +231,8 @@ def _impact_member(plug: Plug, p_max, sv, dtype, pair_capacity_factor):
     from ..contact.model import zero_history
 
     state0, config = _with_capacity(*_impact_state(plug, p_max, sv, dtype), pair_capacity_factor)
-    return state0.replace(wall_history=zero_history((config.neighbors.wall_capacity,), state0.position.dtype)), config
+    return state0.replace(wall_history=zero_history((config.neighbors.wall_capacity,),
+                                                  state0.pair_history["tangential"].dtype)), config
 
 
 def _in_ring(x, r, sv, dtype, **state_kw):
