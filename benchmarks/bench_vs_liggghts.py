@@ -12,8 +12,8 @@
    KE_trans / (N m g d) < 1e-4.
 3. Times LIGGGHTS (`timed.in`, `--ranks` MPI ranks, and 1 rank) and jaxdem (the dumped grains
    and velocities, at jaxdem's default time step, which timed.in also uses) back to back.
-4. Prints one JSON line per case: both codes' particle-steps/s, the ratio jaxdem / LIGGGHTS at
-   `--ranks` ranks, contacts per grain and kinetic energy at the start and end of each timed
+4. Prints one JSON line per case: both codes' particle-steps/s (medians of `--repeats`
+   alternating rounds), the ratio jaxdem / LIGGGHTS at `--ranks` ranks, contacts per grain and kinetic energy at the start and end of each timed
    run, and the machine load. The wet line times jaxdem on the same column with capillary
    bridges on (eq. 11, VOL and contact angle of the paper's defaults, the pair list reaching
    the rupture distance); LIGGGHTS' capillary models (easo/capillary/viscous, needing a liquid
@@ -126,10 +126,12 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=2000, help="timed steps of each code (default 2000)")
     ap.add_argument("--dtype", default="mixed", choices=("float32", "mixed", "float64"), help="jaxdem precision")
     ap.add_argument("--ranks", type=int, default=2, help="LIGGGHTS MPI ranks of the reference figure (default 2)")
+    ap.add_argument("--repeats", type=int, default=3, help="alternating rounds of both codes (default 3): "
+                    "the figures are the medians (a shared machine varies by tens of %% from run to run)")
     ap.add_argument("--no-wet", action="store_true", help="skip the wet (capillary) line")
     a = ap.parse_args()
-    if a.steps < 1 or a.ranks < 1:
-        raise SystemExit("--steps and --ranks must be >= 1")
+    if a.steps < 1 or a.ranks < 1 or a.repeats < 1:
+        raise SystemExit("--steps, --ranks and --repeats must be >= 1")
 
     import jax
 
@@ -157,23 +159,35 @@ def main() -> None:
     m = float(np.mean(4.0 / 3.0 * np.pi * r**3 * float(params.density)))
     rest_scale = len(r) * m * 9.81 * 2.0 * float(np.mean(r))
     machine = {"machine": platform.processor() or platform.machine(), "cores": os.cpu_count(),
-               "liggghts": "3.8 (Debian package)"}
+               "liggghts_version": "3.8 (Debian package)"}
 
-    # Back to back: LIGGGHTS at --ranks, LIGGGHTS on 1 rank, jaxdem.
-    peer = []
-    for ranks in dict.fromkeys((a.ranks, 1)):
+    # Back to back, alternating: LIGGGHTS at --ranks, then jaxdem, `--repeats` times; LIGGGHTS on
+    # 1 rank once. jaxdem's rounds continue from one state (compiled once).
+    peer, mine = [], []
+    jstate = state
+    for k in range(a.repeats):
         load = os.getloadavg()[0]
-        _log(f"LIGGGHTS, {ranks} rank(s), {a.steps} steps")
-        res = time_liggghts(work, ranks, a.steps, dt, rest_scale)
+        _log(f"round {k + 1}/{a.repeats}: LIGGGHTS, {a.ranks} rank(s), {a.steps} steps")
+        res = time_liggghts(work, a.ranks, a.steps, dt, rest_scale)
         res["load_average_1min_before"] = load
         peer.append(res)
-    _log(f"jaxdem ({a.dtype}), {a.steps} warm-up + {a.steps} timed steps")
-    _, mine = bench.time_state(state, config, params, a.steps)
-    line = {"case": "dry settled column", "jaxdem_particle_steps_per_s": mine["particle_steps_per_s"],
-            f"liggghts_{a.ranks}_ranks_particle_steps_per_s": peer[0]["particle_steps_per_s"],
-            "ratio_jaxdem_over_liggghts": mine["particle_steps_per_s"] / peer[0]["particle_steps_per_s"],
-            "jaxdem": mine, "liggghts": peer, **machine}
+        _log(f"round {k + 1}/{a.repeats}: jaxdem ({a.dtype}), {a.steps} warm-up + {a.steps} timed steps"
+             if k == 0 else f"round {k + 1}/{a.repeats}: jaxdem ({a.dtype}), {a.steps} steps")
+        jstate, res = bench.time_state(jstate, config, params, a.steps, warm=(k == 0))
+        mine.append(res)
+    one_rank = None
+    if a.ranks != 1:
+        _log(f"LIGGGHTS, 1 rank, {a.steps} steps")
+        one_rank = time_liggghts(work, 1, a.steps, dt, rest_scale)
+    med = lambda rows: float(np.median([r["particle_steps_per_s"] for r in rows]))
+    line = {"case": "dry settled column", "jaxdem_particle_steps_per_s": med(mine),
+            f"liggghts_{a.ranks}_ranks_particle_steps_per_s": med(peer),
+            "ratio_jaxdem_over_liggghts": med(mine) / med(peer),
+            "ratio_per_round": [m["particle_steps_per_s"] / p["particle_steps_per_s"] for m, p in zip(mine, peer)],
+            "liggghts_1_rank_particle_steps_per_s": one_rank["particle_steps_per_s"] if one_rank else med(peer),
+            "jaxdem_rounds": mine, "liggghts_rounds": peer, "liggghts_1_rank": one_rank, **machine}
     print(json.dumps(line), flush=True)
+    dry = med(mine)
 
     if not a.no_wet:
         state, config, params = bench.column_state(x, r, dtype=a.dtype, velocity=v, angular_velocity=w, capillary=True)
@@ -181,7 +195,7 @@ def main() -> None:
         _, wet = bench.time_state(state, config, params, a.steps)
         print(json.dumps({"case": "wet settled column (capillary bridges on)",
                           "jaxdem_particle_steps_per_s": wet["particle_steps_per_s"],
-                          "ratio_wet_over_dry": wet["particle_steps_per_s"] / mine["particle_steps_per_s"],
+                          "ratio_wet_over_dry": wet["particle_steps_per_s"] / dry,
                           "liggghts": "no peer figure: LIGGGHTS 3.8's capillary models are not eq. (11)",
                           "capillary_range_m": config.neighbors.interaction_range, "jaxdem": wet, **machine}),
               flush=True)

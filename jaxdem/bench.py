@@ -102,8 +102,8 @@ def rest_measures(state, params) -> dict:
             "kinetic_energy_J": ke, "kinetic_energy_over_Nmgd": ke / scale}
 
 
-def time_state(state, config, params, steps: int) -> tuple:
-    """Time `steps` steps after a compiling warm-up of the same length.
+def time_state(state, config, params, steps: int, warm: bool = True) -> tuple:
+    """Time `steps` steps, after a compiling warm-up of the same length unless `warm` is False.
 
     Returns (state after the timed run, dict: particle-steps/s, seconds, rest measures at the
     start and end of the timed run, pair slots, rebuilds, the pair kernel in use, machine load).
@@ -111,8 +111,9 @@ def time_state(state, config, params, steps: int) -> tuple:
     from . import pair_kernel
     from .simulate import rollout
 
-    state = rollout(state, params, config, steps)  # compile + warm
-    jax.block_until_ready(state.position)
+    if warm:
+        state = rollout(state, params, config, steps)  # compile + warm
+        jax.block_until_ready(state.position)
     start = rest_measures(state, params)
     load = os.getloadavg()[0]
     rebuilds0 = int(state.pairs.rebuilds)

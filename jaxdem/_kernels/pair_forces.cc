@@ -18,6 +18,7 @@
 #include <algorithm>
 #include <atomic>
 #include <memory>
+#include <mutex>
 #include <cmath>
 #include <cstdint>
 #include <thread>
@@ -299,6 +300,13 @@ inline void laws(Block<float, float>& b, int n, const PairConsts<float>& c) { la
 inline void laws(Block<double, float>& b, int n, const PairConsts<float>& c) { laws_df(b, n, c); }
 inline void laws(Block<double, double>& b, int n, const PairConsts<double>& c) { laws_dd(b, n, c); }
 
+// A force and torque on particle j owned by another chunk, added after the chunks are done.
+template <typename P>
+struct Deferred {
+  int32_t j;
+  P f[6];
+};
+
 // Particle rows of the pair pass: x (3), r, v (3), m, w (3), padding: one or two cache lines
 // per grain instead of one per field.
 constexpr int kRow = 12;
@@ -315,7 +323,10 @@ void pack_rows(int64_t N, const P* x, const P* v, const P* w, const P* r, const 
 
 template <typename P, typename Q>
 void pair_range(int64_t lo, int64_t hi, int64_t N, const P* pk, const int32_t* pi, const int32_t* pj, const Q* ht, const Q* hr, const Q* hs,
-                const P* prm, Flags fl, P* acc, Q* ot, Q* orr, Q* os, P* max_ratio, int64_t* n_contacts) {
+                const P* prm, Flags fl, P* acc, int64_t own_lo, int64_t own_hi, std::vector<Deferred<P>>* deferred,
+                Q* ot, Q* orr, Q* os, P* max_ratio, int64_t* n_contacts) {
+  // In place (the outputs alias the history), a cleared slot that is already zero is not rewritten.
+  const bool in_place = ot == ht && orr == hr && os == hs;
   PairConsts<Q> c;
   c.knorm = Q(prm[kBulk]) * Q(prm[kNormk]);
   c.sheark = Q(prm[kSheark]);
@@ -358,10 +369,18 @@ void pair_range(int64_t lo, int64_t hi, int64_t N, const P* pk, const int32_t* p
       os[s] = b.sl[k];
       P* ai = acc + 6 * i;
       P* aj = acc + 6 * j;
-      ai[0] += P(b.fx[k]); ai[1] += P(b.fy[k]); ai[2] += P(b.fz[k]);
-      ai[3] += P(b.t1x[k]); ai[4] += P(b.t1y[k]); ai[5] += P(b.t1z[k]);
-      aj[0] -= P(b.fx[k]); aj[1] -= P(b.fy[k]); aj[2] -= P(b.fz[k]);
-      aj[3] += P(b.t2x[k]); aj[4] += P(b.t2y[k]); aj[5] += P(b.t2z[k]);
+      if (i >= own_lo && i < own_hi) {  // always, for a list sorted by i
+        ai[0] += P(b.fx[k]); ai[1] += P(b.fy[k]); ai[2] += P(b.fz[k]);
+        ai[3] += P(b.t1x[k]); ai[4] += P(b.t1y[k]); ai[5] += P(b.t1z[k]);
+      } else {
+        deferred->push_back({i, {P(b.fx[k]), P(b.fy[k]), P(b.fz[k]), P(b.t1x[k]), P(b.t1y[k]), P(b.t1z[k])}});
+      }
+      if (j >= own_lo && j < own_hi) {
+        aj[0] -= P(b.fx[k]); aj[1] -= P(b.fy[k]); aj[2] -= P(b.fz[k]);
+        aj[3] += P(b.t2x[k]); aj[4] += P(b.t2y[k]); aj[5] += P(b.t2z[k]);
+      } else {
+        deferred->push_back({j, {-P(b.fx[k]), -P(b.fy[k]), -P(b.fz[k]), P(b.t2x[k]), P(b.t2y[k]), P(b.t2z[k])}});
+      }
       if (b.overlap[k] > P(0)) {
         ratio = std::max(ratio, b.overlap[k] / std::min(b.r1[k], b.r2[k]));
         ++count;
@@ -381,9 +400,12 @@ void pair_range(int64_t lo, int64_t hi, int64_t N, const P* pk, const int32_t* p
       take = dot(d, d) < reach * reach;
     }
     if (!take) {
-      ot[3 * s] = ot[3 * s + 1] = ot[3 * s + 2] = Q(0);
-      orr[3 * s] = orr[3 * s + 1] = orr[3 * s + 2] = Q(0);
-      os[s] = Q(0);
+      if (!in_place || ot[3 * s] != Q(0) || ot[3 * s + 1] != Q(0) || ot[3 * s + 2] != Q(0) || orr[3 * s] != Q(0) ||
+          orr[3 * s + 1] != Q(0) || orr[3 * s + 2] != Q(0) || os[s] != Q(0)) {
+        ot[3 * s] = ot[3 * s + 1] = ot[3 * s + 2] = Q(0);
+        orr[3 * s] = orr[3 * s + 1] = orr[3 * s + 2] = Q(0);
+        os[s] = Q(0);
+      }
       continue;
     }
     b.slot[n] = int32_t(s); b.i[n] = i; b.j[n] = j;
@@ -396,6 +418,37 @@ void pair_range(int64_t lo, int64_t hi, int64_t N, const P* pk, const int32_t* p
   *max_ratio = ratio;
   *n_contacts = count;
 }
+
+// Scratch buffers kept between calls: a fresh multi-megabyte allocation every step is paid in
+// page faults. A call takes buffers from the pool and gives them back when done.
+template <typename P>
+class ScratchPool {
+ public:
+  static ScratchPool& get() {
+    static ScratchPool pool;
+    return pool;
+  }
+  std::vector<P> take(size_t n) {
+    std::vector<P> v;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (!free_.empty()) {
+        v = std::move(free_.back());
+        free_.pop_back();
+      }
+    }
+    v.resize(n);
+    return v;
+  }
+  void give(std::vector<P>&& v) {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (free_.size() < 16) free_.push_back(std::move(v));
+  }
+
+ private:
+  std::mutex mu_;
+  std::vector<std::vector<P>> free_;
+};
 
 template <typename P, typename Q>
 ffi::Error run(ffi::AnyBuffer x, ffi::AnyBuffer v, ffi::AnyBuffer w, ffi::AnyBuffer r, ffi::AnyBuffer m,
@@ -423,47 +476,58 @@ ffi::Error run(ffi::AnyBuffer x, ffi::AnyBuffer v, ffi::AnyBuffer w, ffi::AnyBuf
   Q* orp = orr->typed_data<Q>();
   Q* osp = os->typed_data<Q>();
   P* st = stats->typed_data<P>();
-  const int64_t T = std::max<int64_t>(1, std::min<int64_t>(threads, C / 4096 + 1));
-  // Chunk t of the slots sums into buffer t (chunk 0 into the output), whichever thread runs
-  // it; the buffers are then added in chunk order, so the result does not depend on scheduling.
-  // Chunks are claimed from a counter by the caller and by tasks on XLA's own thread pool (so
-  // no second set of threads competes with XLA's for the cores); the caller runs every chunk no
-  // task has claimed, so the call completes even when the pool has no free thread. The state
-  // is shared with the tasks, which may start after the call has returned and find no work.
+  const int64_t T0 = std::max<int64_t>(1, std::min<int64_t>(threads, C / 4096 + 1));
+  // Chunks of slots split where the first index i changes; chunk t owns the particles from its
+  // first i to the next chunk's first i and writes their sums directly (a chunk's i all lie in
+  // its range, and so do most j for grains in a spatial order); a force on a particle another
+  // chunk owns is deferred and added after all chunks, in chunk order, so the result does not
+  // depend on scheduling. Chunks are claimed from a counter by the caller and by tasks on XLA's
+  // own thread pool (no second set of threads competes with XLA's for the cores); the caller
+  // runs every chunk no task has claimed, so the call completes even when the pool has no free
+  // thread. The state is shared with the tasks, which may start after the call has returned.
+  std::vector<int64_t> cut{0};
+  for (int64_t t = 1; t < T0; ++t) {
+    int64_t b0 = std::max(cut.back(), C * t / T0);
+    while (b0 < C && b0 > 0 && ip[b0] == ip[b0 - 1]) ++b0;
+    if (b0 > cut.back() && b0 < C) cut.push_back(b0);
+  }
+  cut.push_back(C);
+  const int64_t T = int64_t(cut.size()) - 1;
+  std::vector<int64_t> own(T + 1);
+  own[0] = 0;
+  for (int64_t t = 1; t < T; ++t) own[t] = std::min<int64_t>(ip[cut[t]], N);
+  own[T] = N;
   struct Shared {
     std::atomic<int64_t> next{0}, done{0};
-    std::vector<std::vector<P>> local;
+    std::vector<std::vector<Deferred<P>>> deferred;
     std::vector<P> ratios;
     std::vector<int64_t> counts;
     std::vector<P> rows;
+    ~Shared() { ScratchPool<P>::get().give(std::move(rows)); }
   };
   auto sh = std::make_shared<Shared>();
-  sh->rows.resize(kRow * N);
+  sh->rows = ScratchPool<P>::get().take(kRow * N);
   pack_rows<P, Q>(N, xp, vp, wp, rp, mp, sh->rows.data());
   const P* rows = sh->rows.data();
-  sh->local.assign(T - 1, std::vector<P>());
+  sh->deferred.resize(T);
   sh->ratios.assign(T, P(0));
   sh->counts.assign(T, 0);
-  std::fill(accp, accp + 6 * N, P(0));
   auto claim = [=](Shared* st) {
     for (int64_t t; (t = st->next.fetch_add(1)) < T;) {
-      const int64_t lo = C * t / T, hi = C * (t + 1) / T;
-      P* a = accp;
-      if (t > 0) {
-        st->local[t - 1].assign(6 * N, P(0));
-        a = st->local[t - 1].data();
-      }
-      pair_range<P, Q>(lo, hi, N, rows, ip, jp, htp, hrp, hsp, pp, fl, a, otp, orp, osp,
-                       &st->ratios[t], &st->counts[t]);
+      std::fill(accp + 6 * own[t], accp + 6 * own[t + 1], P(0));
+      pair_range<P, Q>(cut[t], cut[t + 1], N, rows, ip, jp, htp, hrp, hsp, pp, fl, accp, own[t], own[t + 1],
+                       &st->deferred[t], otp, orp, osp, &st->ratios[t], &st->counts[t]);
       st->done.fetch_add(1, std::memory_order_release);
     }
   };
   for (int64_t t = 1; t < T; ++t) pool.Schedule([sh, claim]() { claim(sh.get()); });
   claim(sh.get());
   while (sh->done.load(std::memory_order_acquire) < T) std::this_thread::yield();
-  for (int64_t t = 1; t < T; ++t) {
-    const P* a = sh->local[t - 1].data();
-    for (int64_t k = 0; k < 6 * N; ++k) accp[k] += a[k];
+  for (int64_t t = 0; t < T; ++t) {
+    for (const auto& d : sh->deferred[t]) {
+      P* a = accp + 6 * d.j;
+      for (int k = 0; k < 6; ++k) a[k] += d.f[k];
+    }
   }
   P ratio = P(0);
   int64_t count = 0;
