@@ -161,7 +161,7 @@ def _wall_laws(config, x, v, w, r, m, active, wall_p, wall_w, history, walls, pa
     wmix = mix_particle_wall(rw, c[:, 10].astype(Q), pq)
     wcap = wintact = None
     if config.capillary and config.capillary_walls:
-        # Sphere-plane bridges (R = 2 r, the grain's share of eq. 13), docs/physics.md.
+        # Sphere-plane bridges (R = 2 r, the grain's share of eq. 13), contact.capillary.capillary_force_wall.
         def _wall_capillary(g):
             return _cap.capillary_force_wall(-g.overlap, rw, surface_tension=pq.surface_tension,
                                              contact_angle=pq.contact_angle, vol=pq.VOL, law=config.capillary_law)

@@ -2,7 +2,7 @@
 //
 // It evaluates, for every slot (i, j) of the pair list, the same laws as the pure-JAX reference
 // (`jaxdem.contact.geometry.sphere_sphere`, `mixing.mix_particle_particle` and
-// `model.evaluate`; the equations are in docs/physics.md) and sums the forces and torques on the
+// `model.evaluate`, whose docstrings cite the equations) and sums the forces and torques on the
 // particles. The JAX path stays the reference: it is used on other devices, for derivatives, and
 // for the law options this kernel does not implement; tests compare both on random pair sets.
 //
@@ -327,6 +327,16 @@ void pair_range(int64_t lo, int64_t hi, int64_t N, const P* pk, const int32_t* p
                 Q* ot, Q* orr, Q* os, P* max_ratio, int64_t* n_contacts) {
   // In place (the outputs alias the history), a cleared slot that is already zero is not rewritten.
   const bool in_place = ot == ht && orr == hr && os == hs;
+  // Largest gap at which a law acts: d_crit of the two largest grains with bridges (eq. (13) and
+  // Lian et al.), padded against rounding; zero without.
+  P gap_reach = P(0);
+  if (fl.capillary) {
+    P rmax = P(0);
+    for (int64_t k = 0; k < N; ++k) rmax = std::max(rmax, pk[kRow * k + 3]);
+    const P theta_p = prm[kTheta];
+    const P vol_max = P(4.0 / 3.0) * P(3.14159265358979323846) * prm[kVol] / P(10) * P(2) * rmax * rmax * rmax;
+    gap_reach = P(1.001) * (P(1) + P(0.5) * theta_p) * std::cbrt(vol_max) + P(1e-3) * rmax;
+  }
   PairConsts<Q> c;
   c.knorm = Q(prm[kBulk]) * Q(prm[kNormk]);
   c.sheark = Q(prm[kSheark]);
@@ -391,12 +401,13 @@ void pair_range(int64_t lo, int64_t hi, int64_t N, const P* pk, const int32_t* p
   for (int64_t s = lo; s < hi; ++s) {
     const int32_t i = pi[s], j = pj[s];
     bool take = i < N && j < N;
-    if (take && !fl.capillary) {
-      // Without bridges only touching slots have work; the rest get a cleared history here.
+    if (take) {
+      // Only slots in contact, or within the largest rupture distance with bridges on, have
+      // work; the rest get a cleared history here.
       const P* a = pk + kRow * i;
       const P* e = pk + kRow * j;
       const V3<P> d = {a[0] - e[0], a[1] - e[1], a[2] - e[2]};
-      const P reach = a[3] + e[3];
+      const P reach = a[3] + e[3] + gap_reach;
       take = dot(d, d) < reach * reach;
     }
     if (!take) {
