@@ -1,4 +1,4 @@
-"""Every number of the README's performance section comes from the stored benchmark output."""
+"""Every number of the README's performance and precision tables comes from the stored results."""
 
 import importlib.util
 import os
@@ -14,3 +14,4 @@ def test_readme_performance_section_matches_stored_results():
     with open(os.path.join(ROOT, "README.md")) as f:
         readme = f.read()
     assert mod.section() in readme
+    assert mod.precision_section() in readme
