@@ -3,7 +3,8 @@
     python benchmarks/performance_table.py            # prints the section (markdown)
     python benchmarks/performance_table.py --check    # exit 1 unless README.md contains it verbatim
 
-Reads results/performance/: vs_liggghts.jsonl (benchmarks/bench_vs_liggghts.py), levers.jsonl
+Reads results/performance/: vs_liggghts.jsonl and vs_liggghts_earlier.jsonl
+(benchmarks/bench_vs_liggghts.py), profile.jsonl (benchmarks/profile_step.py), levers.jsonl
 (benchmarks/bench_levers.py) and full_scale.jsonl (benchmarks/bench_full_scale.py), each the
 JSON lines the script printed, and results/precision/slump_mid_{mixed,float64}.json (the
 summaries of the two slumps named in PRECISION_RUNS). To refresh: run the three scripts with their output redirected
@@ -27,9 +28,13 @@ PEND = "<!-- end of precision table -->"
 #: jaxdem run slump --scale full --set size_scale=2 --set youngs_modulus=70e6 --set lift_speed=0.1
 #:   --set max_time=0.3 --set fricr=0.4 --set fricd=1.5 --precision P --out runs/slump_mid_P
 PRECISION_RUNS = ("mixed", "float64")
+#: Two seeds of the same slump (float32, an earlier build): the seed noise it is compared with.
+SEED_PAIR = ("slump_mid_soft_fricr0.4_fricd1.5_rest", "slump_mid_soft_fricr0.4_fricd1.5_rest_seed1")
 
 
 def _lines(name):
+    if not os.path.exists(os.path.join(DIR, name)):
+        return []
     with open(os.path.join(DIR, name)) as f:
         return [json.loads(l) for l in f if l.strip().startswith("{")]
 
@@ -67,6 +72,14 @@ def section() -> str:
         out += ["", f"Wet (capillary bridges on, range {wet['capillary_range_m'] * 1e3:.3f} mm, {w['pair_slots']:,} pair "
                 f"slots against {j0['pair_slots']:,} dry): {_m(wet['jaxdem_particle_steps_per_s'])} particle-steps/s, "
                 f"{wet['ratio_wet_over_dry']:.2f} of the dry rate; no LIGGGHTS figure (its capillary models are not eq. (11))."]
+    early = [d for d in _lines("vs_liggghts_earlier.jsonl") if d["case"].startswith("dry")]
+    if early:
+        e = early[0]
+        out += ["", f"An earlier run the same evening ({len(e['jaxdem_rounds'])} rounds, "
+                f"`vs_liggghts_earlier.jsonl`): jaxdem {_m(e['jaxdem_particle_steps_per_s'])}, LIGGGHTS "
+                f"{_m(e[ranks])}, ratio {e['ratio_jaxdem_over_liggghts']:.2f} (rounds: "
+                + ", ".join(f"{x:.2f}" for x in e["ratio_per_round"]) + "): the machine's state moves both codes "
+                "by tens of per cent, LIGGGHTS more (hence the alternating rounds and medians)."]
     lev = _lines("levers.jsonl")
     base = lev[0]["particle_steps_per_s"]
     out += ["", f"What each lever gives (`python benchmarks/bench_levers.py --steps {lev[0]['steps']}`, same column, one "
@@ -75,6 +88,22 @@ def section() -> str:
     for d in lev:
         out.append(f"| {d['configuration']} | {_m(d['particle_steps_per_s'])} | {d['particle_steps_per_s'] / base:.2f} | "
                    f"{d['end']['contacts_per_grain']:.3f} |")
+    by = {d["configuration"]: d["particle_steps_per_s"] for d in lev}
+    if "kernel-mixed-1thread" in by and "kernel-mixed-2threads" in by:
+        out += ["", f"LIGGGHTS' 2 ranks run {dry[ranks] / dry['liggghts_1_rank_particle_steps_per_s']:.1f}x its 1 rank "
+                f"(superlinear: plausibly each rank's half of the column fits the core's cache better), jaxdem's 2 threads "
+                f"{by['kernel-mixed-2threads'] / by['kernel-mixed-1thread']:.1f}x its 1 thread; the kernel is "
+                f"{by['kernel-mixed-2threads'] / by['jax-mixed']:.1f}x the pure-JAX path in the mixed mode, and a random "
+                f"grain order costs {by['kernel-mixed-2threads'] / by['kernel-mixed-2threads-random-order']:.1f}x."]
+    prof = _lines("profile.jsonl")
+    if prof:
+        p = prof[0]
+        out += ["", f"Where the time of a dry step goes (`python benchmarks/profile_step.py`, XLA's profiler, "
+                f"{p['precision']}, {p['wall_ms_per_step_under_profiler']:.1f} ms per step under the profiler): the pair "
+                f"kernel {p['pair_kernel_ms_per_step']:.1f} ms, the wall kernel {p['wall_kernel_ms_per_step']:.1f} ms, the "
+                f"rest of XLA's operations {p['other_xla_ms_per_step']:.1f} ms (the leapfrog update, status bits, the "
+                f"neighbour check; of it {p['copies_ms_per_step']:.1f} ms buffer copies of the loop). The pair list has "
+                f"{p['pair_slots']:,} slots for {p['touching_pairs']:,} touching pairs."]
     fs = _lines("full_scale.jsonl")
     est = next(d for d in fs if "estimate" in d)
     rates = {d["state"].split(" ")[0]: d for d in fs if "state" in d}
@@ -108,8 +137,16 @@ def precision_section() -> str:
                    f"{d['base_angle_deg']:.1f} | {d['profile_exponent']:.2f} | {'yes' if d['at_rest'] else 'no'} | "
                    f"{d['translational_kinetic_energy_J'] / thr:.2f} |")
     a, b = rows
+    seeds = []
+    for name in SEED_PAIR:
+        with open(os.path.join(ROOT, "results", name, "summary.json")) as f:
+            seeds.append(json.load(f))
+    s0, s1 = seeds
     out += ["", f"Difference {a['dtype']} - {b['dtype']}: H {a['pile_height_mm'] - b['pile_height_mm']:+.2f} mm, flank "
-            f"{a['angle_of_repose_deg'] - b['angle_of_repose_deg']:+.1f} deg.", "", PEND]
+            f"{a['angle_of_repose_deg'] - b['angle_of_repose_deg']:+.1f} deg. Seed noise of this slump (seeds "
+            f"{s0['seed']} and {s1['seed']}, {s0['dtype']}, `results/{SEED_PAIR[0]}/` and `_seed1/`): H "
+            f"{abs(s0['pile_height_mm'] - s1['pile_height_mm']):.2f} mm, flank "
+            f"{abs(s0['angle_of_repose_deg'] - s1['angle_of_repose_deg']):.1f} deg.", "", PEND]
     return "\n".join(out)
 
 
