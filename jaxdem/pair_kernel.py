@@ -1,11 +1,12 @@
-"""The compiled CPU pair pass (XLA FFI) behind the pure-JAX reference of `jaxdem.forces`.
+"""The compiled CPU pair and wall passes (XLA FFI) behind the pure-JAX reference of `jaxdem.forces`.
 
 `jaxdem/_kernels/pair_forces.cc`, built by the project's install (setup.py) against jaxlib's FFI
 headers, evaluates the particle-particle laws of one step and sums them per particle in one
-loop over the pair list, without the per-slot intermediates XLA:CPU materialises. It implements
-the default law table entries (linear normal, tangential spring with Coulomb cap, elastic-plastic
-rolling spring with either rolling-coefficient convention, eq. (11) capillary bridges acting by
-distance) in three precisions; any other entry, another device, or `JAXDEM_PAIR_KERNEL=jax`
+loop over the pair list, without the per-slot intermediates XLA:CPU materialises; a second
+handler does the same for particle-plane and particle-cylinder entries. It implements the
+default law table entries (linear normal, tangential spring with static/dynamic Coulomb cap,
+elastic-plastic rolling spring with the fricr or the fixed-lever convention, eq. (11) capillary
+bridges acting by distance between grains) in three precisions; any other entry, another device, or `JAXDEM_PAIR_KERNEL=jax`
 selects the reference. Derivatives always come from the reference (`custom_jvp`): the kernel
 gives the primal, the reference's JVP the tangent, so forward- and reverse-mode work unchanged.
 Under `vmap` the kernel runs once per batch member.
@@ -89,7 +90,7 @@ def _packed(params, dtype):
 
 
 def _ffi(static, x, v, w, r, m, i, j, ht, hr, hs, params):
-    rolling, capillary, _ = static
+    rolling, capillary = static
     P, Q = x.dtype, ht.dtype
     N, C = x.shape[0], i.shape[0]
     out = (jax.ShapeDtypeStruct((N, 6), P), jax.ShapeDtypeStruct((C, 3), Q), jax.ShapeDtypeStruct((C, 3), Q),
@@ -127,7 +128,7 @@ def pair_forces(x, v, w, r, m, i, j, ht, hr, hs, params, *, rolling: bool, capil
       (force and torque per particle (N, 6) [N, N m], new ht, hr, hs, stats (2,) = (largest
       overlap / smaller radius [-], number of touching pairs)).
     """
-    static = (bool(rolling), bool(capillary), None)
+    static = (bool(rolling), bool(capillary))
     return _pair(static, reference, x, v, w, r, m, i, j, ht, hr, hs, params)
 
 
