@@ -27,7 +27,7 @@ PEND = "<!-- end of precision table -->"
 #: The precision check on a slump (results/precision/slump_mid_NAME.json), made by
 #: jaxdem run slump --scale full --set size_scale=2 --set youngs_modulus=70e6 --set lift_speed=0.1
 #:   --set max_time=0.3 --set fricr=0.4 --set fricd=1.5 --precision P [--seed 1] --out runs/slump_mid_NAME
-PRECISION_RUNS = ("mixed", "float64", "mixed_seed1")
+PRECISION_RUNS = ("mixed", "float64", "mixed_seed1", "float64_seed1")
 #: Two seeds of the same slump (float32, an earlier build): the seed noise it is compared with.
 SEED_PAIR = ("slump_mid_soft_fricr0.4_fricd1.5_rest", "slump_mid_soft_fricr0.4_fricd1.5_rest_seed1")
 
@@ -158,6 +158,13 @@ def precision_section() -> str:
         out += ["", f"Seed noise in the mixed mode (seeds {a['seed']} and {c['seed']}): H "
                 f"{abs(a['pile_height_mm'] - c['pile_height_mm']):.2f} mm, flank "
                 f"{abs(a['angle_of_repose_deg'] - c['angle_of_repose_deg']):.1f} deg."]
+    if len(rows) > 3:
+        d = rows[3]
+        out += [f"Seed noise in float64 (seeds {b['seed']} and {d['seed']}): H "
+                f"{abs(b['pile_height_mm'] - d['pile_height_mm']):.2f} mm, flank "
+                f"{abs(b['angle_of_repose_deg'] - d['angle_of_repose_deg']):.1f} deg; mixed - float64 at seed {d['seed']}: "
+                f"H {c['pile_height_mm'] - d['pile_height_mm']:+.2f} mm, flank "
+                f"{c['angle_of_repose_deg'] - d['angle_of_repose_deg']:+.1f} deg."]
     out += ["", PEND]
     return "\n".join(out)
 
