@@ -74,8 +74,10 @@ def column_state(x, r, *, dtype: str = "mixed", velocity=None, angular_velocity=
     from .state import make_state
     from .walls import make_walls
 
-    P = jnp.float32 if dtype == "float32" else jnp.float64
     R = float(tube_radius)
+    if not R > 0:
+        raise ValueError(f"Field 'tube_radius' = {tube_radius} [m] must be > 0")
+    P = jnp.float32 if dtype == "float32" else jnp.float64
     top = float(np.max(x[:, 2])) + 1e-3
     walls = make_walls(planes=[dict(point=(0, 0, 0), normal=(0, 0, 1))],
                        cylinders=[dict(base=(0, 0, 0), axis=(0, 0, 1), radius=R, length=top)], dtype=P)

@@ -1,4 +1,4 @@
-"""The `jaxdem` command line: run scenarios and benchmarks (spec SCENARIOS, command line)."""
+"""The `jaxdem` command line: run scenarios, sweeps, calibration and benchmarks (README, "Command line")."""
 
 from __future__ import annotations
 

@@ -111,13 +111,12 @@ def pair_reference(config, x, v, w, r, m, i, j, ht, hr, hs, params):
     return acc, h["tangential"], h["rolling"], h["sliding"], jnp.stack([ratio, count.astype(x.dtype)])
 
 
-def pair_pass(state, params, config, dt):
+def pair_pass(state, params, config, m):
     """Particle-particle forces and torques per particle (N, 6), new pair history, largest
     overlap / smaller radius [-] and the number of touching pairs, by the compiled CPU kernel
-    where it implements the laws of `config` (`jaxdem.pair_kernel`), else by `pair_reference`."""
+    where it implements the laws of `config` (`jaxdem.pair_kernel`), else by `pair_reference`.
+    `params.dt` is the step [s]; m: particle masses [kg] (N,)."""
     x, v, w, r = state.position, state.velocity, state.angular_velocity, state.radius
-    m = sphere_mass(r, params.density)
-    params = dataclasses.replace(params, dt=jnp.asarray(dt, params.dt.dtype))
     pl = state.pairs
     if config.capillary and config.capillary_on_contact:
         return _pair_laws(config, x, v, w, r, m, pl.i, pl.j, state.pair_history, params)
@@ -144,7 +143,6 @@ def _wall_laws(config, x, v, w, r, m, active, wall_p, wall_w, history, walls, pa
     N = x.shape[0]
     P_, Q = x.dtype, law_dtype(config)
     W = sum(walls.counts)
-    m = m.astype(P_)
     packed = jnp.concatenate([x, v, w, r[:, None], m[:, None]], axis=1)
     wvalid = wall_p < N
     pp = jnp.where(wvalid, wall_p, 0)
@@ -192,13 +190,11 @@ def wall_reference(config, acc, x, v, w, r, m, active, wall_p, wall_w, ht, hr, h
     return acc + wacc, h["tangential"], h["rolling"], h["sliding"], entry_force, wall_force, ratio[None]
 
 
-def wall_pass(state, params, config, dt, acc):
+def wall_pass(state, params, config, m, acc):
     """`acc` (N, 6) plus the particle-wall forces and torques per particle, new wall history, entry forces
     (E, 3), wall forces (W, 3), largest overlap / radius and triangle weights (E, 3): by the
     compiled kernel for planes and cylinders (`jaxdem.pair_kernel`), else by `_wall_laws`."""
     x, v, w, r = state.position, state.velocity, state.angular_velocity, state.radius
-    m = sphere_mass(r, params.density)
-    params = dataclasses.replace(params, dt=jnp.asarray(dt, params.dt.dtype))
     pl = state.pairs
     h = state.wall_history
     if _kernel.supported_walls(config, state.walls):
@@ -216,7 +212,9 @@ def wall_pass(state, params, config, dt, acc):
 def compute_forces(state, params, config, dt) -> ForceResult:
     """Contact forces and torques for `state` (traceable; `config` static)."""
     x = state.position
-    acc, pair_history, ratio, n_contacts = pair_pass(state, params, config, dt)
+    m = sphere_mass(state.radius, params.density)
+    params = dataclasses.replace(params, dt=jnp.asarray(dt, params.dt.dtype))
+    acc, pair_history, ratio, n_contacts = pair_pass(state, params, config, m)
     W = sum(state.walls.counts)
     E = state.pairs.wall_p.shape[0]
     wall_history = state.wall_history
@@ -224,7 +222,7 @@ def compute_forces(state, params, config, dt) -> ForceResult:
     entry_force = jnp.zeros((E, 3), x.dtype)
     entry_weights = jnp.zeros((E, 3), x.dtype)
     if W:
-        acc, wall_history, entry_force, wall_force, wratio, entry_weights = wall_pass(state, params, config, dt, acc)
+        acc, wall_history, entry_force, wall_force, wratio, entry_weights = wall_pass(state, params, config, m, acc)
         ratio = jnp.maximum(ratio, wratio)
     return ForceResult(force=acc[:, 0:3], torque=acc[:, 3:6], pair_history=pair_history, wall_history=wall_history,
                        wall_force=wall_force, max_overlap_ratio=ratio, n_contacts=n_contacts,

@@ -2,7 +2,7 @@
 
 v(t + dt/2) = v(t - dt/2) + (F/m + g) dt;  x(t + dt) = x(t) + v(t + dt/2) dt; the same for the
 angular velocity with torque / (2/5 m r^2). This is LS-DYNA's central-difference scheme; its
-damped stability limit is discussed in spec PHYSICS 5.
+damped stability limit is `jaxdem.simulate.critical_time_step`.
 """
 
 from __future__ import annotations

@@ -77,13 +77,14 @@ class Params:
       NDAMP: Normal damping ratio [-] (Flores-Johnson et al. 2016, eq. (8)).
       TDAMP: Tangential damping ratio [-].
       fric: Particle-particle Coulomb coefficient [-], eq. (9).
-      fricr: Rolling friction coefficient [-], Mr = fricr * R_roll * FN (spec PHYSICS 2).
+      fricr: Rolling friction coefficient [-], Mr = fricr * R_roll * FN, eq. (10) with the
+        rolling radius R_roll the paper's form lacks (`jaxdem.contact.rolling`).
       frics: Particle-wall static friction [-].
       fricd: Particle-wall dynamic friction [-].
       fricr_wall: Particle-wall rolling friction [-]; NaN = same as `fricr`.
       rolling_lever: Fixed rolling lever arm L [m]: Mr = L FN on every contact (particle-wall too,
         unless `fricr_wall` is given), eq. (10) read literally with LS-DYNA's fricr as a length in
-        the model's units; NaN = off (Mr = fricr R_roll FN, spec PHYSICS 2).
+        the model's units; NaN = off (Mr = fricr R_roll FN, `jaxdem.contact.rolling`).
       rdamp: Rolling-spring damping ratio [-] (Ai et al. 2011, type C model).
       NORMK: Normal stiffness factor [-], eq. (4).
       SHEARK: Kt/Kn [-], eq. (6).
@@ -170,8 +171,9 @@ _DEFAULTS: dict[str, Any] = {
     "rdamp": 0.3,
     "NORMK": 0.01,
     "SHEARK": 2.0 / 7.0,
-    # LS-DYNA's 0.9 is unstable with NDAMP = 0.7 under central differences (spec PHYSICS 5);
-    # 0.1 in eq. (5) is 0.14 sqrt(m*/Kn), inside the spec's 0.1-0.2.
+    # LS-DYNA's 0.9 is unstable with NDAMP = 0.7 under central differences
+    # (`jaxdem.simulate.critical_time_step`: the damped limit is 1.04 sqrt(m*/Kn) at zeta 0.7);
+    # 0.1 in eq. (5) is 0.14 sqrt(m*/Kn), inside the 0.1-0.2 usual in DEM.
     "TSSFAC": 0.1,
     "dt": float("nan"),
     "gravity": (0.0, 0.0, -9.81),

@@ -1,4 +1,4 @@
-"""Optional capillary features (issue 3): Rabinovich law, formation on contact, sphere-plane bridges."""
+"""Optional capillary features: Rabinovich law, formation on contact, sphere-plane bridges."""
 
 import math
 

@@ -59,7 +59,7 @@ def test_batched_sweep_matches_single_runs(tmp_path):
     assert os.path.getsize(tmp_path / "one" / "top_view.png") > 1000
 
 
-@pytest.mark.slow  # default-suite budget (CI 905 s of 900 at the fourth session)
+@pytest.mark.slow  # keeps the default suite within its 15-minute budget
 def test_prep_physics_prepares_with_other_physics_than_the_impact(tmp_path):
     """`prep_physics` changes only the dry preparation: an impact at NDAMP 0.9 reuses the plug
     prepared at the default NDAMP, and the summary says which physics did what."""
@@ -285,7 +285,7 @@ def test_reduced_scale_trends_follow_the_paper(tmp_path):
     assert H[(0.1, 10.0)] > H[(0.1, 80.0)], H
 
 
-@pytest.mark.slow  # default-suite budget (CI 905 s of 900 at the fourth session)
+@pytest.mark.slow  # keeps the default suite within its 15-minute budget
 def test_batched_overflow_regrows_and_matches_single_run():
     import dataclasses
     import jax.numpy as jnp

@@ -3,7 +3,7 @@
 `mesh` builds structured hex meshes in numpy (float64): `cylinder_mesh` (O-grid bars),
 `tube_mesh` (sleeve), `box_mesh`, `merge_meshes`. `hex8` is the JAX solver: one-point
 (uniform-strain) elements with Flanagan-Belytschko hourglass control, lumped mass and the
-central-difference `fem_step` (spec PHYSICS 6). SI units throughout.
+central-difference `fem_step` (`jaxdem.fem.hex8`: Flanagan & Belytschko 1981). SI units throughout.
 
 Typical use::
 

@@ -1,6 +1,6 @@
 """Explicit linear-elastic 8-node hexahedra: one-point integration, hourglass control, lumped mass.
 
-Small strain, isotropic linear elasticity (spec PHYSICS 6). Every element uses the uniform-strain
+Small strain, isotropic linear elasticity. Every element uses the uniform-strain
 ("mean") gradient of Flanagan & Belytschko (1981), B_a = (1/V) int dN_a/dx dV, evaluated once
 from the reference geometry: the one-point (reduced) quadrature of the hexahedron (Hughes, The
 Finite Element Method, 1987, ch. 4) in the form that passes the patch test on distorted meshes
