@@ -1,8 +1,9 @@
 """Calibrate fricr (rolling friction) and fricd (particle-wall friction) to the slump test with optax.
 
-One command (about 1.5-2 h on 2 shared CPU cores; every stage writes its JSON incrementally):
+The staged study behind the stored fits in calibration/results (calibration/README.md);
+`jaxdem calibrate slump` is the one-fit command. Every stage writes its JSON after each iteration:
 
-    python calibration/calibrate_slump.py --stage all --out calibration/results
+    python calibration/calibrate_slump.py --stage all --out runs/calibration     # 3-4 h on 2 CPU cores
 
 Stages (`--stage`, comma-separated): `study` (single-trajectory forward-mode derivatives vs
 common-random-number central finite differences of the ensemble mean, at 4 horizons, several
@@ -26,18 +27,18 @@ import time
 
 import numpy as np
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, os.path.dirname(HERE))
-
-import jaxdem  # noqa: E402
-
-jaxdem.enable_float64()
-
-from jaxdem import calibrate as cal  # noqa: E402
-from jaxdem.scenarios import slump  # noqa: E402
-
 PAPER = {"fricr": 0.1, "fricd": 0.3}
-BOUNDS = slump.CALIBRATION_BOUNDS
+BOUNDS = cal = slump = None  # set by _load(): jaxdem is imported after the arguments are parsed
+
+
+def _load():
+    global BOUNDS, cal, slump
+    import jaxdem
+    from jaxdem import calibrate as cal_
+    from jaxdem.scenarios import slump as slump_
+
+    jaxdem.enable_float64()  # resting piles need float64
+    cal, slump, BOUNDS = cal_, slump_, slump_.CALIBRATION_BOUNDS
 TRUTH = {"fricr": 0.3, "fricd": 0.6}
 STARTS = [{"fricr": 0.1, "fricd": 0.3}, {"fricr": 0.7, "fricd": 0.15}, {"fricr": 0.05, "fricd": 1.0},
           {"fricr": 0.3, "fricd": 0.1}, {"fricr": 0.03, "fricd": 0.6}]  # 3, 4: starts for a truth at the paper's point
@@ -167,7 +168,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--stage", default="all", help="study,real,synthetic,grid or all")
     ap.add_argument("--seeds", default="0,1,2,3")
-    ap.add_argument("--out", default=os.path.join(HERE, "results"))
+    ap.add_argument("--out", default=os.path.join("runs", "calibration"), help="output folder (default %(default)s)")
     ap.add_argument("--max-iter", type=int, default=8)
     ap.add_argument("--starts", default="0,1,2", help="indices into STARTS for the synthetic recovery")
     ap.add_argument("--budget", type=int, default=0, help="grid budget (default: the real fit's simulations)")
@@ -181,9 +182,9 @@ def main(argv=None):
     ap.add_argument("--init", default=None, help="start of the real fit, e.g. fricr=0.3,fricd=0.1 (default the "
                     "paper's %s)" % PAPER)
     ap.add_argument("--truth", default=None, help="synthetic truth, e.g. fricr=0.1,fricd=0.3 (default %s)" % TRUTH)
-    ap.add_argument("--settle-ms", type=float, default=slump.CALIBRATION_SETTLE_S * 1e3,
-                    help="simulated time after the tube has cleared the pile [ms] (default %(default)s; "
-                         "the runs of the first ten sessions used 20)")
+    ap.add_argument("--settle-ms", type=float, default=None,
+                    help="simulated time after the tube has cleared the pile [ms] (default: "
+                         "jaxdem.scenarios.slump.CALIBRATION_SETTLE_S, 80 ms)")
     ap.add_argument("--tag", default="", help="suffix of the result files of every stage (summary{tag}.json, "
                     "synthetic_*{tag}.json, grid_baseline{tag}.json): keeps earlier runs")
     ap.add_argument("--lift-speeds", default=None,
@@ -193,6 +194,10 @@ def main(argv=None):
                     help="other Params values held fixed during every lift, e.g. frics=1.5 (the static wall limit; "
                          "default: the paper's Table 3). The columns are prepared at the defaults either way")
     a = ap.parse_args(argv)
+    _load()
+    if a.settle_ms is None:
+        a.settle_ms = slump.CALIBRATION_SETTLE_S * 1e3
+
     def parse_point(text, flag, base):
         out = dict(base)
         for item in text.split(","):

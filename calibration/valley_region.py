@@ -1,49 +1,68 @@
-"""The uncertainty region along the (fricr, fricd) valley at frics = 1.5, from stored results only.
+"""The uncertainty region along the (fricr, fricd) valley at frics = 1.5, from stored fits only.
 
-The linearised parameter sd of a fit (`calibrate.parameter_covariance`) uses the Jacobian at the
-fitted point; along a curved valley it can understate the uncertainty (synthetic start 1 at frics
-1.5: sd of fricr 0.037, error 0.143). This script puts every 4-seed mean lifted at frics = 1.5 on
-the calibration scale (the FD points of the real fits and of the synthetic recovery, the wall
-probe's rows) through a quadratic surface in (ln fricr, ln fricd) per output, and maps
+The linearised parameter sd of a fit (`jaxdem.calibrate.parameter_covariance`) uses the Jacobian at
+the fitted point; along a curved valley it can understate the uncertainty. This tool puts every
+4-seed mean lifted at frics = 1.5 on the calibration scale (the finite-difference points of the
+real fits and of the synthetic recovery, the wall probe's rows) through a quadratic surface in
+(ln fricr, ln fricd) per output, and maps
 
     chi2(theta) = sum_k ((y_k(theta) - m_k) / s_k)^2
 
 on a grid, where m are the measurements (the synthetic truth's 4-seed mean, or the paper's target)
 and s_k^2 = (scatter of a 4-seed mean about the surface)^2 + (the measurement's own sigma)^2.
-The region chi2 <= 6.18 is the 2-sigma (95.4 %) region of two parameters. The scatter about the
-surface is what the fit cannot average away: the columns are common to every point (common random
-numbers), so it is the trajectory-to-trajectory chaos between nearby parameters, and a
-re-evaluation in another process.
+The region chi2 <= 6.18 is the 2-sigma (95.4 %) region of two parameters. The columns are common
+to every point (common random numbers), so the scatter about the surface is the trajectory chaos
+between nearby parameters, which no fit averages away.
 
-    python calibration/valley_region.py [OUT.json]     (seconds; default results/valley_region_frics1.5.json)
+    python calibration/valley_region.py [--results DIR] [--out OUT.json]     (seconds, numpy only)
+
+Reads DIR/*_rest80*.json (fits written by calibration/calibrate_slump.py with --fix frics=1.5),
+DIR/wall_static_probe_frics1.5.json and DIR/synthetic_recovery_rest80_frics1.5.json.
 """
+import argparse
 import glob
 import json
 import math
 import os
-import sys
 
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path.insert(0, HERE)
-from output_manifold import fixed_during_lift, iteration_points  # noqa: E402
 RES = os.path.join(HERE, "results")
 CHI2_2SIGMA_2DOF = 6.18
 FRICR_RANGE, FRICD_RANGE = (0.25, 1.0), (0.01, 0.7)  # where the surface is fitted and mapped
 
 
-def points():
+def iteration_points(it: dict) -> list:
+    """[(fricr, fricd, members)] of one stored fit iteration: its centre (where stored) and its FD points."""
+    th = [it["theta"]["fricr"], it["theta"]["fricd"]]
+    mem = it.get("members", {})
+    out = [(th[0], th[1], mem["centre"])] if "centre" in mem else []
+    for j, (k, step) in enumerate(zip(("fricr", "fricd"), it.get("fd_steps", []))):
+        for sgn in ("+", "-"):
+            if k + sgn in mem:
+                t = list(th)
+                t[j] += step if sgn == "+" else -step
+                out.append((t[0], t[1], mem[k + sgn]))
+    return out
+
+
+def fixed_during_lift(d: dict) -> dict:
+    """The Params values a stored fit held fixed during its lifts (`calibrate_slump.py --fix`)."""
+    return (d.get("scale") or {}).get("fixed_during_lift") or {}
+
+
+def points(res=RES):
     """[(source, fricr, fricd, H_mm, angle_deg)]: 4-seed means lifted at frics = 1.5."""
     pts = []
-    for f in sorted(glob.glob(os.path.join(RES, "*_rest80*.json"))):
+    for f in sorted(glob.glob(os.path.join(res, "*_rest80*.json"))):
         d = json.load(open(f))
         if fixed_during_lift(d) != {"frics": 1.5}:
             continue
         for fr, fd, members in (p for it in d.get("iterations", []) for p in iteration_points(it)):
             y = np.asarray(members, float).mean(0)
             pts.append((os.path.basename(f), fr, fd, float(y[0]), float(y[1])))
-    probe = os.path.join(RES, "wall_static_probe_frics1.5.json")
+    probe = os.path.join(res, "wall_static_probe_frics1.5.json")
     if os.path.exists(probe):
         for r in json.load(open(probe)).get("rows", []):
             if abs(r.get("frics", 1.5) - 1.5) < 1e-12:
@@ -105,23 +124,28 @@ def region(coef, scatter, meas, sigma, marks):
     return out
 
 
-def main(argv):
-    out_path = argv[1] if len(argv) > 1 else os.path.join(RES, "valley_region_frics1.5.json")
-    pts = points()
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 epilog="Writes the region (JSON) and prints its summary.")
+    ap.add_argument("--results", default=RES, help="folder of the stored fits (default calibration/results)")
+    ap.add_argument("--out", default=os.path.join(RES, "valley_region_frics1.5.json"), help="output JSON")
+    a = ap.parse_args(argv)
+    RES_, out_path = a.results, a.out
+    pts = points(RES_)
     coef, scatter, n_used = fit_surface(pts)
     res = {"what": __doc__.split("\n\n")[0], "points_stored": len(pts), "points_used": n_used,
            "fricr_range": FRICR_RANGE, "fricd_range": FRICD_RANGE,
            "surface": "quadratic in (ln fricr, ln fricd) per output, least squares",
            "scatter_about_surface": {"H_mm": float(scatter[0]), "angle_deg": float(scatter[1])},
            "chi2_2sigma_2dof": CHI2_2SIGMA_2DOF}
-    syn = json.load(open(os.path.join(RES, "synthetic_recovery_rest80_frics1.5.json")))
+    syn = json.load(open(os.path.join(RES_, "synthetic_recovery_rest80_frics1.5.json")))
     m = np.asarray(syn["measurement_members"], float)
     se = m.std(0, ddof=1) / math.sqrt(len(m))
     marks = {"truth": (syn["truth"]["fricr"], syn["truth"]["fricd"])}
     marks.update({f"start {q} fitted": (r["fitted"]["fricr"], r["fitted"]["fricd"]) for q, r in syn["runs"].items()})
     res["synthetic"] = region(coef, scatter, m.mean(0), se, marks)
     real = {}
-    for f in sorted(glob.glob(os.path.join(RES, "summary_rest80_frics1.5*.json"))):
+    for f in sorted(glob.glob(os.path.join(RES_, "summary_rest80_frics1.5*.json"))):
         d = json.load(open(f))
         real[os.path.basename(f)] = d
     if real:
@@ -143,4 +167,4 @@ def main(argv):
 
 
 if __name__ == "__main__":
-    main(sys.argv)
+    main()

@@ -1,33 +1,61 @@
-"""One reduced-scale drop case run towards rest (the plug of results/drop_reduced.py: paper-size
-grains, 5 mm x 3 mm, 1,367 grains, nc = 5.5, float32), single case per process: on this 2-core
-CPU a one-case run steps at about 2-3e5 particle-steps/s with two such processes side by side,
-more per case than a batch sharing the largest case's cutoff. Frames (and the checkpoint) every
-5 ms; the run stops at rest (mean kinetic energy per grain < rest_ke_per_grain) or at max_time.
-Usage: python results/drop_rest.py OUT S:THETA_DEG:H_CM [max_time_s (0.12)] [rest_ke_per_grain_J (1e-12)]
-       [NAME=VALUE ...] [resume]
-NAME=VALUE: any other scenario or physical parameter of drop.sweep (e.g. capillary_walls=1,
-fricr=0.3); prep.NAME=VALUE: physics of the plug preparation only (prep.fricr=0.1 keeps the cached
-plug for an impact at fricr=0.3); `resume`: continue OUT from its checkpoint (e.g. with a larger max_time).
-The plug first bonds in its ring for the scenario's bond_time (5 ms); the runs recorded before the
-fifth session switched the bridges on at the impact: bond_time=0 reproduces them.
+"""One drop-test case at the reduced plug, run towards rest (the stored tables in results/drop/).
+
+The reduced plug (`jaxdem.scenarios.drop.REDUCED_PLUG`): river sand at the paper's grain sizes
+(size_scale 1) in a 5 mm x 3 mm ring (1,367 grains), nc = 5.5 in eq. (15), float32. The plug is
+prepared dry (cached), bonds in its ring for the scenario's `bond_time`, and is dropped on the
+plate. Frames and the checkpoint every 5 ms; the run stops at rest (mean translational kinetic
+energy per grain below --rest-ke) or at --max-time. One case per process.
+
+    python results/drop/drop_case.py OUT S:THETA_DEG:H_CM [--max-time 0.12] [--rest-ke 1e-12]
+        [--set NAME=VALUE ...] [--resume]
+
+--set: any scenario or physical parameter of `drop.sweep` (e.g. surface_tension=0.36,
+capillary_walls=1); prep.NAME=VALUE sets the physics of the dry plug's preparation only.
+Writes OUT/table.json, OUT/table.csv and one folder per case (`jaxdem.scenarios.drop.sweep`).
 """
-import sys
+import argparse
 
-from jaxdem.scenarios import drop
+INTEGER = ("capillary_walls", "capillary_on_contact", "rolling_constant_torque", "seed")
 
-args = [a for a in sys.argv[1:] if "=" not in a and a != "resume"]
-extra = {a.split("=")[0]: float(a.split("=")[1]) for a in sys.argv[1:] if "=" in a}
-extra = {k: int(v) if k in ("capillary_walls", "capillary_on_contact", "rolling_constant_torque", "seed") else v
-         for k, v in extra.items()}
-prep = {k[5:]: v for k, v in extra.items() if k.startswith("prep.")}
-extra = {k: v for k, v in extra.items() if not k.startswith("prep.")}
-if prep:
-    extra["prep_physics"] = prep
-out = args[0]
-case = tuple(float(v) for v in args[1].split(":"))
-max_time = float(args[2]) if len(args) > 2 else 0.12
-rest = float(args[3]) if len(args) > 3 else 1e-12
-rows = drop.sweep(out, cases=[case], **{**drop.REDUCED_PLUG, "output_interval": 5e-3, "pair_capacity_factor": 1.3, **extra},
-                  max_time=max_time, rest_ke_per_grain=rest, resume="resume" in sys.argv[1:])
-for r in rows:
-    print(r, flush=True)
+
+def parse_sets(items):
+    """{name: value} and {prep name: value} from NAME=VALUE strings."""
+    extra, prep = {}, {}
+    for item in items or []:
+        k, sep, v = item.partition("=")
+        if not sep or not k:
+            raise ValueError(f"--set expects NAME=VALUE, got {item!r}")
+        val = int(float(v)) if k in INTEGER else float(v)
+        if k.startswith("prep."):
+            prep[k[5:]] = val
+        else:
+            extra[k] = val
+    return extra, prep
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("out", help="output folder")
+    ap.add_argument("case", help="S:THETA_DEG:H_CM, e.g. 0.1:40:25")
+    ap.add_argument("--max-time", type=float, default=0.12, help="simulated time after impact [s]")
+    ap.add_argument("--rest-ke", type=float, default=1e-12, help="at rest below this kinetic energy per grain [J]")
+    ap.add_argument("--set", action="append", metavar="NAME=VALUE", help="scenario or physical parameter (repeatable)")
+    ap.add_argument("--resume", action="store_true", help="continue OUT from its checkpoint")
+    a = ap.parse_args(argv)
+    case = tuple(float(v) for v in a.case.split(":"))
+    if len(case) != 3:
+        raise ValueError(f"case {a.case!r} must be S:THETA_DEG:H_CM")
+    extra, prep = parse_sets(a.set)
+    if prep:
+        extra["prep_physics"] = prep
+
+    from jaxdem.scenarios import drop
+
+    kw = {**drop.REDUCED_PLUG, "output_interval": 5e-3, "pair_capacity_factor": 1.3, **extra}
+    for row in drop.sweep(a.out, cases=[case], **kw, max_time=a.max_time, rest_ke_per_grain=a.rest_ke,
+                          resume=a.resume):
+        print(row, flush=True)
+
+
+if __name__ == "__main__":
+    main()
