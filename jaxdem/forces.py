@@ -1,7 +1,9 @@
 """Total force and torque on every particle for one step (pairs, walls, gravity excluded).
 
 Pairs are evaluated once each (half list) and reduced to particles by scatter-add; walls are
-evaluated densely per (particle, wall). Both go through `jaxdem.contact.evaluate`.
+evaluated per (particle, wall) candidate entry. Both go through `jaxdem.contact.evaluate` with
+the law table `config.laws` (`jaxdem.contact.laws`), or through the compiled kernel for the
+entries it implements (`jaxdem.pair_kernel`).
 """
 
 from __future__ import annotations
@@ -82,20 +84,23 @@ def _pair_laws(config, x, v, w, r, m, i, j, history, params):
     overlap = geom.overlap
     pq = _cast(params, Q)
     r1q, r2q = r1.astype(Q), r2.astype(Q)
-    mix = mix_particle_particle(r1q, a[:, 10].astype(Q), r2q, b[:, 10].astype(Q), pq)
-    law = config.capillary_law
+    laws = config.laws
+    mix = mix_particle_particle(r1q, a[:, 10].astype(Q), r2q, b[:, 10].astype(Q), pq, laws)
+    cap = laws.entry("capillary")
+    capillary = intact = None
+    if cap.force is not None:
+        # Pair bridges, eqs. (11)-(13): R = 2 r1 r2 / (r1 + r2), V of both grains.
+        R, V = _cap.capillary_radius(r1q, r2q), _cap.bridge_volume(r1q, r2q, pq.VOL)
 
-    def capillary(g):
-        return _cap.pair_force_fn(law)(-g.overlap, r1q, r2q, surface_tension=pq.surface_tension,
-                                       contact_angle=pq.contact_angle, vol=pq.VOL)
+        def capillary(g):
+            return cap.force(-g.overlap, R, V, pq.surface_tension, pq.contact_angle)
 
-    def intact(g):
-        return -g.overlap <= _cap.rupture_distance(_cap.bridge_volume(r1q, r2q, pq.VOL), pq.contact_angle)
+        if cap.on_contact:
+            def intact(g):
+                return -g.overlap <= _cap.rupture_distance(V, pq.contact_angle)
 
-    on_contact = config.capillary and config.capillary_on_contact
-    res = evaluate(_cast(geom, Q), mix, history, pq.dt, rolling=config.rolling, rolling_law=config.rolling_law,
-                   capillary_fn=capillary if config.capillary else None, valid=valid,
-                   capillary_intact_fn=intact if on_contact else None)
+    res = evaluate(_cast(geom, Q), mix, history, pq.dt, laws=laws, capillary_fn=capillary, valid=valid,
+                   capillary_intact_fn=intact)
     ft = jnp.concatenate([jnp.concatenate([res.force, res.torque1], 1), jnp.concatenate([-res.force, res.torque2], 1)])
     acc = jax.ops.segment_sum(ft.astype(P), jnp.concatenate([ii, jj]), N)
     contact = valid & (overlap > 0)
@@ -118,14 +123,13 @@ def pair_pass(state, params, config, m):
     `params.dt` is the step [s]; m: particle masses [kg] (N,)."""
     x, v, w, r = state.position, state.velocity, state.angular_velocity, state.radius
     pl = state.pairs
-    if config.capillary and config.capillary_on_contact:
+    if config.laws.entry("capillary").on_contact:
         return _pair_laws(config, x, v, w, r, m, pl.i, pl.j, state.pair_history, params)
     h = state.pair_history
     args = (x, v, w, r, m, pl.i, pl.j, h["tangential"], h["rolling"], h["sliding"], params)
     reference = functools.partial(pair_reference, config)
     if _kernel.supported(config):
-        acc, ht, hr, hs, stats = _kernel.pair_forces(*args, rolling=config.rolling, capillary=config.capillary,
-                                                     reference=reference)
+        acc, ht, hr, hs, stats = _kernel.pair_forces(*args, laws=config.laws, reference=reference)
     else:
         acc, ht, hr, hs, stats = reference(*args)
     hist = {**h, "tangential": ht, "rolling": hr, "sliding": hs}
@@ -156,22 +160,23 @@ def _wall_laws(config, x, v, w, r, m, active, wall_p, wall_w, history, walls, pa
         wvalid = _one_triangle_contact(wvalid, w_overlap, pp, wall_w, P + C, walls.tri_surface)
     pq = _cast(params, Q)
     rw = rw_p.astype(Q)
-    wmix = mix_particle_wall(rw, c[:, 10].astype(Q), pq)
+    laws = config.laws
+    wmix = mix_particle_wall(rw, c[:, 10].astype(Q), pq, laws)
+    cap = laws.entry("capillary")
     wcap = wintact = None
-    if config.capillary and config.capillary_walls:
-        # Sphere-plane bridges (R = 2 r, the grain's share of eq. 13), contact.capillary.capillary_force_wall.
-        def _wall_capillary(g):
-            return _cap.capillary_force_wall(-g.overlap, rw, surface_tension=pq.surface_tension,
-                                             contact_angle=pq.contact_angle, vol=pq.VOL, law=config.capillary_law)
+    if cap.force is not None and laws.entry("capillary_wall").bridges:
+        # Sphere-plane bridges: R = 2 r, V of the grain alone (`contact.capillary.capillary_force_wall`).
+        R, V = _cap.wall_capillary_radius(rw), _cap.wall_bridge_volume(rw, pq.VOL)
 
-        wcap = _wall_capillary
-        if config.capillary_on_contact:
-            def _wall_bridge_intact(g):
-                return -g.overlap <= _cap.wall_rupture_distance(rw, pq.VOL, pq.contact_angle)
+        def wcap(g):
+            return cap.force(-g.overlap, R, V, pq.surface_tension, pq.contact_angle)
 
-            wintact = _wall_bridge_intact
-    wres = evaluate(_cast(wg, Q), wmix, history, pq.dt, rolling=config.rolling, rolling_law=config.rolling_law,
-                    valid=wvalid, capillary_fn=wcap, capillary_intact_fn=wintact)
+        if cap.on_contact:
+            def wintact(g):
+                return -g.overlap <= _cap.rupture_distance(V, pq.contact_angle)
+
+    wres = evaluate(_cast(wg, Q), wmix, history, pq.dt, laws=laws, valid=wvalid, capillary_fn=wcap,
+                    capillary_intact_fn=wintact)
     wforce = wres.force.astype(P_)
     acc = jax.ops.segment_sum(jnp.concatenate([wforce, wres.torque1.astype(P_)], 1), pp, N, indices_are_sorted=True)
     entry_force = jnp.where(wvalid[:, None], wforce, 0.0)
@@ -201,7 +206,7 @@ def wall_pass(state, params, config, m, acc):
         args = (acc, x, v, w, r, m, state.active, pl.wall_p, pl.wall_w, h["tangential"], h["rolling"], h["sliding"],
                 state.walls, params)
         acc, ht, hr, hs, entry_force, wall_force, stats = _kernel.wall_forces(
-            *args, rolling=config.rolling, reference=functools.partial(wall_reference, config))
+            *args, laws=config.laws, reference=functools.partial(wall_reference, config))
         hist = {**h, "tangential": ht, "rolling": hr, "sliding": hs}
         return acc, hist, entry_force, wall_force, stats[0], jnp.zeros_like(entry_force)
     wacc, hist, entry_force, wall_force, ratio, weights = _wall_laws(config, x, v, w, r, m, state.active, pl.wall_p,

@@ -3,11 +3,12 @@
 `jaxdem/_kernels/pair_forces.cc`, built by the project's install (setup.py) against jaxlib's FFI
 headers, evaluates the particle-particle laws of one step and sums them per particle in one
 loop over the pair list, without the per-slot intermediates XLA:CPU materialises; a second
-handler does the same for particle-plane and particle-cylinder entries. It implements the
-default law table entries (linear normal, tangential spring with static/dynamic Coulomb cap,
-elastic-plastic rolling spring with the fricr or the fixed-lever convention, eq. (11) capillary
-bridges acting by distance between grains) in three precisions; any other entry, another device, or `JAXDEM_PAIR_KERNEL=jax`
-selects the reference. Derivatives always come from the reference (`custom_jvp`): the kernel
+handler does the same for particle-plane and particle-cylinder entries. It implements the law
+table entries listed in `KERNEL_ENTRIES` (`jaxdem.contact.laws`: linear normal, tangential spring
+with static/dynamic Coulomb cap, elastic-plastic rolling spring with the fricr or the fixed-lever
+convention, the wall's own or the grains' rolling coefficient, eq. (11) capillary bridges acting
+by distance between grains) in three precisions; any other entry, another device, or
+`JAXDEM_PAIR_KERNEL=jax` selects the reference. Derivatives always come from the reference (`custom_jvp`): the kernel
 gives the primal, the reference's JVP the tangent, so forward- and reverse-mode work unchanged.
 Under `vmap` the kernel runs once per batch member.
 """
@@ -23,7 +24,18 @@ import jax
 import jax.numpy as jnp
 
 __all__ = ["available", "unavailable_reason", "supported", "supported_walls", "pair_forces", "wall_forces",
-           "PRM_FIELDS", "WALL_PRM_FIELDS", "threads"]
+           "PRM_FIELDS", "WALL_PRM_FIELDS", "KERNEL_ENTRIES", "threads"]
+
+#: The law-table entries the kernel implements, per slot (`jaxdem.contact.laws.Laws`); the rolling
+#: slot must be on (the kernel has no rotation-free variant either: `Config.rotation` True).
+KERNEL_ENTRIES = {
+    "normal": ("linear",),
+    "tangential": ("coulomb",),
+    "rolling": ("spring", "spring_lever"),
+    "rolling_wall": ("same", "own"),
+    "capillary": ("none", "lsdyna"),
+    "capillary_wall": ("none",),
+}
 
 #: Order of the kernel's scalar parameter vector (the enum `Prm` in pair_forces.cc).
 PRM_FIELDS = ("bulk_modulus", "NORMK", "SHEARK", "NDAMP", "TDAMP", "fric", "fricr", "rdamp", "dt",
@@ -62,11 +74,15 @@ def unavailable_reason() -> str | None:
     return _load()
 
 
+def _implements(laws, slots) -> bool:
+    names = laws.slots()
+    return all(names[slot] in KERNEL_ENTRIES[slot] for slot in slots)
+
+
 def supported(config) -> bool:
-    """Whether the kernel implements the laws of `config` and runs on the default device."""
-    if config.rolling_law != "spring" or not config.rolling or not config.rotation:
-        return False
-    if config.capillary and (config.capillary_law != "lsdyna" or config.capillary_on_contact):
+    """Whether the kernel implements the pair laws of `config.laws` (`KERNEL_ENTRIES`) and runs
+    on the default device."""
+    if not config.rotation or not _implements(config.laws, ("normal", "tangential", "rolling", "capillary")):
         return False
     return jax.default_backend() == "cpu" and available()
 
@@ -89,8 +105,13 @@ def _packed(params, dtype):
     return jnp.stack([jnp.asarray(v, dtype) for v in vals])
 
 
+def _pair_flags(laws) -> tuple[bool, bool, bool]:
+    """(rolling slot on, capillary bridges by distance on, fixed rolling lever) of the table."""
+    return (laws.rolling_on, laws.capillary_on, laws.entry("rolling").lever == "fixed")
+
+
 def _ffi(static, x, v, w, r, m, i, j, ht, hr, hs, params):
-    rolling, capillary = static
+    rolling, capillary, lever = static
     P, Q = x.dtype, ht.dtype
     N, C = x.shape[0], i.shape[0]
     out = (jax.ShapeDtypeStruct((N, 6), P), jax.ShapeDtypeStruct((C, 3), Q), jax.ShapeDtypeStruct((C, 3), Q),
@@ -98,7 +119,7 @@ def _ffi(static, x, v, w, r, m, i, j, ht, hr, hs, params):
     # The history is updated in place.
     call = jax.ffi.ffi_call(_TARGET, out, vmap_method="sequential", input_output_aliases={7: 1, 8: 2, 9: 3})
     return call(x, v, w, r, m, i, j, ht, hr, hs, _packed(params, P), rolling=int(rolling), capillary=int(capillary),
-                threads=int(threads()))
+                lever=int(lever), threads=int(threads()))
 
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(0, 1))
@@ -113,7 +134,7 @@ def _pair_jvp(static, reference, primals, tangents):
     return out, t_out
 
 
-def pair_forces(x, v, w, r, m, i, j, ht, hr, hs, params, *, rolling: bool, capillary: bool, reference):
+def pair_forces(x, v, w, r, m, i, j, ht, hr, hs, params, *, laws, reference):
     """Forces and torques of every pair of the list, summed per particle, by the compiled kernel.
 
     Args:
@@ -121,39 +142,44 @@ def pair_forces(x, v, w, r, m, i, j, ht, hr, hs, params, *, rolling: bool, capil
       i, j: Pair list (C,) int32, padded with N. ht [m], hr [rad], hs [-]: tangential spring,
         rolling spring and sliding flag (C, 3), (C, 3), (C,), in the law dtype Q.
       params: `Params` (its dt [s] is the time step).
-      rolling, capillary: Static law switches (see `jaxdem.state.Config`).
+      laws: The law table (`jaxdem.contact.laws.Laws`, static), of entries in `KERNEL_ENTRIES`.
       reference: The pure-JAX function of the same arguments and results (the tangent's source).
 
     Returns:
       (force and torque per particle (N, 6) [N, N m], new ht, hr, hs, stats (2,) = (largest
       overlap / smaller radius [-], number of touching pairs)).
     """
-    static = (bool(rolling), bool(capillary))
-    return _pair(static, reference, x, v, w, r, m, i, j, ht, hr, hs, params)
+    return _pair(_pair_flags(laws), reference, x, v, w, r, m, i, j, ht, hr, hs, params)
 
 
-#: Order of the wall kernel's scalar parameter vector (the enum `WallPrm` in pair_forces.cc).
+#: Order of the wall kernel's scalar parameter vector (the enum `WallPrm` in pair_forces.cc); its
+#: wall rolling coefficient is fricr_wall under the entry rolling_wall "own", fricr under "same".
 WALL_PRM_FIELDS = ("bulk_modulus", "NORMK", "SHEARK", "NDAMP", "TDAMP", "frics", "fricd", "fricr_wall", "rdamp",
                    "dt", "rolling_lever")
 
 
 def supported_walls(config, walls) -> bool:
     """Whether the wall kernel covers `walls` (planes and cylinders only) and the laws of `config`."""
-    if walls.counts[2] or (config.capillary and config.capillary_walls):
+    if walls.counts[2] or not _implements(config.laws, ("rolling_wall", "capillary_wall")):
         return False
     return supported(config)
 
 
-def _wall_packed(params, dtype):
+def _wall_flags(laws) -> tuple[bool, bool, bool]:
+    """(rolling slot on, the wall's own coefficient fricr_wall, fixed lever on walls) of the table."""
+    own = laws.entry("rolling_wall").own
+    return (laws.rolling_on, own, laws.entry("rolling").lever == "fixed" and not own)
+
+
+def _wall_packed(params, dtype, own):
     p = params
-    use_lever = ~jnp.isnan(p.rolling_lever) & jnp.isnan(p.fricr_wall)
-    lever = jnp.where(use_lever, p.rolling_lever, jnp.nan)
-    vals = [p.bulk_modulus(), p.NORMK, p.SHEARK, p.NDAMP, p.TDAMP, p.frics, p.fricd, p.rolling_friction_wall(),
-            p.rdamp, p.dt, lever]
+    vals = [p.bulk_modulus(), p.NORMK, p.SHEARK, p.NDAMP, p.TDAMP, p.frics, p.fricd,
+            p.fricr_wall if own else p.fricr, p.rdamp, p.dt, p.rolling_lever]
     return jnp.stack([jnp.asarray(v, dtype) for v in vals])
 
 
-def _wall_ffi(rolling, acc, x, v, w, r, m, active, wp, ww, ht, hr, hs, walls, params):
+def _wall_ffi(static, acc, x, v, w, r, m, active, wp, ww, ht, hr, hs, walls, params):
+    rolling, own, lever = static
     P, Q = x.dtype, ht.dtype
     N, E, W = x.shape[0], wp.shape[0], walls.counts[0] + walls.counts[1]
     out = (jax.ShapeDtypeStruct((N, 6), P), jax.ShapeDtypeStruct((E, 3), Q), jax.ShapeDtypeStruct((E, 3), Q),
@@ -166,23 +192,23 @@ def _wall_ffi(rolling, acc, x, v, w, r, m, active, wp, ww, ht, hr, hs, walls, pa
     cast = lambda a: jnp.asarray(a, P)
     return call(x, v, w, r, m, active, wp, ww, ht, hr, hs, cast(wl.plane_point), cast(wl.plane_normal),
                 cast(wl.plane_velocity), cast(wl.cyl_base), cast(wl.cyl_axis), cast(wl.cyl_radius),
-                cast(wl.cyl_length), cast(wl.cyl_side), cast(wl.cyl_velocity), _wall_packed(params, P),
-                acc, rolling=int(rolling))
+                cast(wl.cyl_length), cast(wl.cyl_side), cast(wl.cyl_velocity), _wall_packed(params, P, own),
+                acc, rolling=int(rolling), lever=int(lever))
 
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(0, 1))
-def _walls(rolling, reference, acc, x, v, w, r, m, active, wp, ww, ht, hr, hs, walls, params):
-    return _wall_ffi(rolling, acc, x, v, w, r, m, active, wp, ww, ht, hr, hs, walls, params)
+def _walls(static, reference, acc, x, v, w, r, m, active, wp, ww, ht, hr, hs, walls, params):
+    return _wall_ffi(static, acc, x, v, w, r, m, active, wp, ww, ht, hr, hs, walls, params)
 
 
 @_walls.defjvp
-def _walls_jvp(rolling, reference, primals, tangents):
-    out = _walls(rolling, reference, *primals)
+def _walls_jvp(static, reference, primals, tangents):
+    out = _walls(static, reference, *primals)
     _, t_out = jax.jvp(reference, primals, tangents)
     return out, t_out
 
 
-def wall_forces(acc, x, v, w, r, m, active, wall_p, wall_w, ht, hr, hs, walls, params, *, rolling: bool, reference):
+def wall_forces(acc, x, v, w, r, m, active, wall_p, wall_w, ht, hr, hs, walls, params, *, laws, reference):
     """Forces and torques of every (particle, wall) entry on planes and cylinders, by the kernel.
 
     Args:
@@ -191,10 +217,11 @@ def wall_forces(acc, x, v, w, r, m, active, wall_p, wall_w, ht, hr, hs, walls, p
       wall_p, wall_w: (particle, global wall index) entries (E,) int32, sorted, padded with N.
       ht [m], hr [rad], hs [-]: the entries' history, (E, 3), (E, 3), (E,), law dtype.
       walls: `jaxdem.walls.Walls` without triangles. params: `Params` (dt [s] the time step).
-      rolling: Static switch. reference: Pure-JAX function of the same arguments and results.
+      laws: The law table (static), of entries in `KERNEL_ENTRIES`. reference: Pure-JAX function of
+        the same arguments and results.
 
     Returns:
       (acc plus the walls' forces and torques (N, 6), new ht, hr, hs, force of each entry on its particle
       [N] (E, 3), force of the particles on each wall [N] (W, 3), (largest overlap / radius,)).
     """
-    return _walls(bool(rolling), reference, acc, x, v, w, r, m, active, wall_p, wall_w, ht, hr, hs, walls, params)
+    return _walls(_wall_flags(laws), reference, acc, x, v, w, r, m, active, wall_p, wall_w, ht, hr, hs, walls, params)

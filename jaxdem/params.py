@@ -1,8 +1,8 @@
 """Calibratable physical parameters (`Params`) and their validation.
 
 `Params` is a pytree of arrays only, so a new value never triggers a recompilation, and every
-field can be differentiated. Names follow LS-DYNA's *CONTROL_DISCRETE_ELEMENT keyword as used in
-Flores-Johnson et al. 2016, Table 3; materials follow Table 1. All values are SI.
+field can be differentiated. Every field is a plain number: which law reads which field is said
+by the law table (`jaxdem.contact.laws`), never by a value. Names: see `Params`. All values SI.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["Params", "Material", "MATERIALS", "PARAM_UNITS", "make_params", "validate_params"]
+__all__ = ["Params", "Material", "MATERIALS", "PARAM_UNITS", "make_params", "validate_params", "default_value"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,9 +50,10 @@ PARAM_UNITS: dict[str, tuple[str, str]] = {
     "fricr": ("-", "particle-particle rolling friction coefficient (dimensionless, Mr = fricr R_roll FN)"),
     "frics": ("-", "particle-wall static friction coefficient"),
     "fricd": ("-", "particle-wall dynamic (sliding) friction coefficient"),
-    "fricr_wall": ("-", "particle-wall rolling friction coefficient; NaN means 'use fricr'"),
+    "fricr_wall": ("-", "particle-wall rolling friction coefficient, Mr = fricr_wall r_p FN; read only under the "
+                        "law entry rolling_wall='own' (default 'same': the wall uses fricr)"),
     "rolling_lever": ("m", "fixed rolling lever arm L: Mr = L FN (eq. (10) read literally, fricr as a length); "
-                           "NaN means off (Mr = fricr R_roll FN)"),
+                           "read only under the law entries rolling='spring_lever' / 'constant_lever'"),
     "rdamp": ("-", "rolling damping, fraction of critical for the rolling spring (Ai et al. 2011)"),
     "NORMK": ("-", "normal stiffness penalty factor, eq. (4) (LS-DYNA default 0.01)"),
     "SHEARK": ("-", "tangential/normal stiffness ratio, eq. (6) (default 2/7)"),
@@ -68,7 +69,22 @@ PARAM_UNITS: dict[str, tuple[str, str]] = {
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class Params:
-    """Physical parameters, all traced arrays (SI units; see `PARAM_UNITS`).
+    """Physical parameters, all traced arrays of plain numbers (SI units; see `PARAM_UNITS`).
+
+    Naming convention: a field that is a keyword of LS-DYNA's *CONTROL_DISCRETE_ELEMENT card keeps
+    that keyword's name as Flores-Johnson et al. 2016 (Table 3) write it: NDAMP, TDAMP, NORMK,
+    SHEARK, VOL in capitals, the friction family in lower case (fric, fricr, frics, fricd; LS-DYNA's
+    FRIC, FRICR, FRICS, FRICD), TSSFAC from *CONTROL_TIMESTEP. A field outside the card is a
+    snake_case physical name (density, youngs_modulus, surface_tension, contact_angle, dt, ...);
+    a variant of a card keyword is the keyword plus a snake_case qualifier (fricr_wall). These
+    names are also the `--set NAME=VALUE` names and the keys of summary.json.
+
+    Which field feeds which contact slot is the law table's choice (`jaxdem.contact.laws`,
+    `Laws.fields()`): e.g. the wall rolling coefficient is fricr under the entry
+    rolling_wall="same" and fricr_wall under "own"; the rolling cap is fricr R_roll FN under
+    rolling="spring" and rolling_lever FN under "spring_lever". A field of
+    `contact.laws.OPTIONAL_FIELDS` that the table does not read must keep its default
+    (`contact.laws.check_params`, called by `make_state(params=...)`).
 
     Attributes:
       density: Particle density [kg/m^3], scalar.
@@ -78,13 +94,16 @@ class Params:
       TDAMP: Tangential damping ratio [-].
       fric: Particle-particle Coulomb coefficient [-], eq. (9).
       fricr: Rolling friction coefficient [-], Mr = fricr * R_roll * FN, eq. (10) with the
-        rolling radius R_roll the paper's form lacks (`jaxdem.contact.rolling`).
+        rolling radius R_roll the paper's form lacks (`jaxdem.contact.rolling`); read under the
+        lever convention "fricr" (rolling entries "spring", "constant").
       frics: Particle-wall static friction [-].
       fricd: Particle-wall dynamic friction [-].
-      fricr_wall: Particle-wall rolling friction [-]; NaN = same as `fricr`.
-      rolling_lever: Fixed rolling lever arm L [m]: Mr = L FN on every contact (particle-wall too,
-        unless `fricr_wall` is given), eq. (10) read literally with LS-DYNA's fricr as a length in
-        the model's units; NaN = off (Mr = fricr R_roll FN, `jaxdem.contact.rolling`).
+      fricr_wall: Particle-wall rolling friction [-], Mr = fricr_wall r_p FN; read only under the
+        entry rolling_wall="own" (default 0.1, the default fricr).
+      rolling_lever: Fixed rolling lever arm L [m]: Mr = L FN on every contact (particle-wall too
+        under rolling_wall="same"), eq. (10) read literally with LS-DYNA's fricr as a length in
+        the model's units; read only under the entries rolling="spring_lever" / "constant_lever"
+        (default 0).
       rdamp: Rolling-spring damping ratio [-] (Ai et al. 2011, type C model).
       NORMK: Normal stiffness factor [-], eq. (4).
       SHEARK: Kt/Kn [-], eq. (6).
@@ -130,28 +149,23 @@ class Params:
         """Compression modulus k = E / (3 (1 - 2 nu)) [Pa] (Flores-Johnson et al. 2016, below eq. (4))."""
         return self.youngs_modulus / (3.0 * (1.0 - 2.0 * self.poisson_ratio))
 
-    def rolling_friction_wall(self) -> jax.Array:
-        """Particle-wall rolling coefficient [-]: `fricr_wall`, or `fricr` where that is NaN."""
-        return jnp.where(jnp.isnan(self.fricr_wall), self.fricr, self.fricr_wall)
+    def to_dict(self, laws=None) -> dict[str, Any]:
+        """Plain-Python values (for summary.json); `dt` NaN (not yet resolved) is None.
 
-    def rolling_coefficient(self, r_roll, wall: bool = False) -> jax.Array:
-        """Dimensionless rolling coefficient [-] of a contact with rolling radius `r_roll` [m], such
-        that Mr = coefficient * r_roll * FN: `rolling_lever / r_roll` where the lever is set (and,
-        on a wall, `fricr_wall` is not), else `fricr` (`fricr_wall` on a wall)."""
-        base = self.rolling_friction_wall() if wall else self.fricr
-        use = ~jnp.isnan(self.rolling_lever)
-        if wall:
-            use = use & jnp.isnan(self.fricr_wall)
-        # The double where keeps NaN out of the unused branch's derivative.
-        lever = jnp.where(use, self.rolling_lever, 0.0)
-        return jnp.where(use, lever / r_roll, base)
+        laws: Optional `jaxdem.contact.laws.Laws` of the run: the fields of
+        `contact.laws.OPTIONAL_FIELDS` it does not read are then written as None ("not read by
+        these laws"), the form summaries and checkpoints had before the table existed.
+        """
+        unread = ()
+        if laws is not None:
+            from .contact.laws import OPTIONAL_FIELDS
 
-    def to_dict(self) -> dict[str, Any]:
-        """Plain-Python values (for summary.json)."""
+            read = {f for fs in laws.fields().values() for f in fs}
+            unread = tuple(f for f in OPTIONAL_FIELDS if f not in read)
         out = {}
-        for f in dataclasses.fields(self):
-            v = np.asarray(getattr(self, f.name))
-            out[f.name] = v.tolist() if v.ndim else (None if math.isnan(float(v)) else float(v))
+        for name, value in vars(self).items():
+            v = np.asarray(value)
+            out[name] = v.tolist() if v.ndim else (None if name in unread or math.isnan(float(v)) else float(v))
         return out
 
 
@@ -166,8 +180,8 @@ _DEFAULTS: dict[str, Any] = {
     "fricr": 0.1,
     "frics": 0.3,
     "fricd": 0.3,
-    "fricr_wall": float("nan"),
-    "rolling_lever": float("nan"),
+    "fricr_wall": 0.1,
+    "rolling_lever": 0.0,
     "rdamp": 0.3,
     "NORMK": 0.01,
     "SHEARK": 2.0 / 7.0,
@@ -189,7 +203,10 @@ def make_params(dtype: Any = jnp.float32, **overrides: Any) -> Params:
     Args:
       dtype: Floating dtype of every field (float32 default, float64 needs `jax_enable_x64`).
       **overrides: Any `Params` field by name, in SI units (see `PARAM_UNITS`). Unknown names
-        raise ValueError.
+        raise ValueError. `rolling_lever` and `fricr_wall` are read only under the law entries
+        that name them (`Params`); a value other than the default needs that entry in the state's
+        law table (`make_state(laws=...)`; `make_state(params=...)` refuses the combination
+        otherwise). None or NaN for these two is read as "not set": the default.
 
     Returns:
       Validated `Params`. `dt` stays NaN (meaning "default") unless given; `jaxdem.simulate`
@@ -198,9 +215,22 @@ def make_params(dtype: Any = jnp.float32, **overrides: Any) -> Params:
     unknown = sorted(set(overrides) - set(_DEFAULTS))
     if unknown:
         raise ValueError(f"Unknown parameter name(s) {unknown}; known: {sorted(_DEFAULTS)}")
+    for name in ("rolling_lever", "fricr_wall"):
+        if name in overrides and (overrides[name] is None or _is_nan(overrides[name])):
+            overrides = {**overrides, name: _DEFAULTS[name]}
     values = {**_DEFAULTS, **overrides}
     validate_params(values)
     return Params(**{k: jnp.asarray(v, dtype=dtype) for k, v in values.items()})
+
+
+def default_value(name: str) -> Any:
+    """The `make_params` default of the field `name`."""
+    return _DEFAULTS[name]
+
+
+def _is_nan(value: Any) -> bool:
+    arr = np.asarray(value, dtype=float)
+    return arr.shape == () and math.isnan(float(arr))
 
 
 def _scalar(name: str, value: Any) -> float:
@@ -213,7 +243,7 @@ def _scalar(name: str, value: Any) -> float:
 def validate_params(values: "dict[str, Any] | Params") -> None:
     """Check physical bounds eagerly (before jit); raise ValueError naming field, value and unit."""
     if isinstance(values, Params):
-        values = {f.name: getattr(values, f.name) for f in dataclasses.fields(values)}
+        values = dict(vars(values))
 
     def fail(name: str, v: Any, rule: str) -> None:
         unit = PARAM_UNITS[name][0]
@@ -226,7 +256,7 @@ def validate_params(values: "dict[str, Any] | Params") -> None:
                 fail(name, v, "must be a finite vector of shape (3,)")
             continue
         x = _scalar(name, v)
-        if name in ("fricr_wall", "rolling_lever", "dt") and math.isnan(x):
+        if name == "dt" and math.isnan(x):
             continue
         if not math.isfinite(x):
             fail(name, x, "must be finite")

@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import neighbors as _nb
+from .contact.laws import Laws, as_laws, check_params
 from .contact.model import zero_history
 from .walls import Walls, cast_walls, make_walls
 
@@ -41,38 +42,57 @@ class Status:
 
 @dataclasses.dataclass(frozen=True)
 class Config:
-    """Static configuration: capacities, law choices, counts (hashable; a change recompiles).
+    """Static configuration: capacities, the law table, precision (hashable; a change recompiles).
 
     Attributes:
       neighbors: `jaxdem.neighbors.NeighborSpec` (domain [m], cutoffs [m], capacities).
-      rolling: Enable the rolling-resistance slot.
-      rolling_law: "spring" (default: elastic-plastic rolling spring, Ai et al. 2011 type C) or
-        "constant" (constant directional torque with a no-reversal limiter, type A);
-        `contact.rolling`. Walls use the same law.
       rotation: Integrate rotations (False locks them: clean sliding tests).
-      capillary: Enable the capillary-bridge slot (Flores-Johnson et al. 2016, eqs. 11-13).
       dtype: 'float32', 'float64' or 'mixed': float64 positions, velocities and spins (the
         overlap of a resting contact, ~1e-11 m, is below float32's resolution of a coordinate
         of a few mm, 2.4e-10 m) with the contact laws and per-contact history in float32
         (`jaxdem.forces.law_dtype`); 'float64' and 'mixed' need `jaxdem.enable_float64()`.
-      capillary_law: "lsdyna" (eq. 11, default) or "rabinovich" (eq. 11 plus the contact-line
-        term of Rabinovich et al. 2005; `contact.capillary.capillary_force_rabinovich`).
-      capillary_on_contact: Bridges form only when two bodies touch and persist until the gap
-        exceeds d_crit (Willett et al. 2000; MercuryDPM), tracked by the per-contact history
-        "bridge" (kept across neighbour rebuilds). Default False: distance-only, as LS-DYNA.
-      capillary_walls: Sphere-plane bridges between grains and walls (R = 2 r, V from the grain
-        alone; `contact.capillary.capillary_force_wall`). Default False, as LS-DYNA.
+      laws: The law of every contact slot, `jaxdem.contact.laws.Laws` (or a mapping slot ->
+        entry name): normal, tangential, rolling (with its lever convention), rolling_wall,
+        capillary, capillary_wall. Default: the paper's laws, no capillary bridges.
+
+    Keyword conveniences (init-only, each building the table entry; `Laws.with_options`):
+      rolling (bool, the rolling slot on/off), rolling_law ("spring" or "constant"), capillary
+      (bool), capillary_law ("lsdyna" or "rabinovich"), capillary_on_contact (bool: bridges form
+      on contact and last until rupture), capillary_walls (bool: sphere-plane bridges). Each is
+      also a read-only property giving the table's value, so `dataclasses.replace(config,
+      rolling_law="constant")` changes that entry alone.
     """
 
     neighbors: _nb.NeighborSpec
-    rolling: bool = True
+    rolling: dataclasses.InitVar[bool | None] = None
     rotation: bool = True
-    capillary: bool = False
+    capillary: dataclasses.InitVar[bool | None] = None
     dtype: str = "float32"
-    capillary_law: str = "lsdyna"
-    capillary_on_contact: bool = False
-    capillary_walls: bool = False
-    rolling_law: str = "spring"
+    capillary_law: dataclasses.InitVar[str | None] = None
+    capillary_on_contact: dataclasses.InitVar[bool | None] = None
+    capillary_walls: dataclasses.InitVar[bool | None] = None
+    rolling_law: dataclasses.InitVar[str | None] = None
+    laws: Laws = Laws()
+
+    def __post_init__(self, rolling, capillary, capillary_law, capillary_on_contact, capillary_walls, rolling_law):
+        laws = as_laws(self.laws).with_options(
+            rolling=rolling, rolling_law=rolling_law, capillary=capillary, capillary_law=capillary_law,
+            capillary_on_contact=capillary_on_contact, capillary_walls=capillary_walls)
+        object.__setattr__(self, "laws", laws)
+
+    def check_params(self, params) -> None:
+        """Raise ValueError where `params` and the law table disagree (`contact.laws.check_params`)."""
+        check_params(self.laws, params)
+
+
+# The keyword view of the table, read-only (the init-only keywords above share these names).
+Config.rolling = property(lambda self: self.laws.rolling_on, doc="The rolling slot is on (`Laws.rolling` not 'none').")
+Config.capillary = property(lambda self: self.laws.capillary_on, doc="The capillary slot is on.")
+Config.rolling_law = property(lambda self: self.laws.rolling_law, doc="'spring' or 'constant' (`Laws.rolling_law`).")
+Config.capillary_law = property(lambda self: self.laws.capillary_law, doc="'lsdyna' or 'rabinovich'.")
+Config.capillary_on_contact = property(lambda self: self.laws.capillary_on_contact,
+                                       doc="Bridges form only on contact (`laws.CapillaryLaw.on_contact`).")
+Config.capillary_walls = property(lambda self: self.laws.capillary_walls, doc="Sphere-plane bridges to walls.")
 
 
 @jax.tree_util.register_dataclass
@@ -134,10 +154,11 @@ def _dtype(name: str):
 
 def make_state(position, radius, *, velocity=None, angular_velocity=None, walls: Walls | None = None,
                box_lo=None, box_hi=None, skin: float | None = None, interaction_range: float = 0.0,
-               rolling: bool = True, rotation: bool = True, capillary: bool = False,
+               rolling: bool | None = None, rotation: bool = True, capillary: bool | None = None,
                dtype: str = "float32", wall_overlap_tolerance: float = 0.05, params=None,
-               capillary_law: str = "lsdyna", capillary_on_contact: bool = False,
-               capillary_walls: bool = False, rolling_law: str = "spring") -> tuple[State, Config]:
+               capillary_law: str | None = None, capillary_on_contact: bool | None = None,
+               capillary_walls: bool | None = None, rolling_law: str | None = None,
+               laws=None) -> tuple[State, Config]:
     """Validate inputs eagerly and build the initial `State` and its `Config`.
 
     Args:
@@ -147,16 +168,23 @@ def make_state(position, radius, *, velocity=None, angular_velocity=None, walls:
       box_lo, box_hi: Domain corners [m] (default: the particles' bounding box, padded).
       skin: Verlet skin [m] (default 0.25 r_max).
       interaction_range: Largest gap at which a law acts [m] (capillary rupture distance).
-      rolling, rotation, capillary: law switches (see `Config`).
-      rolling_law: "spring" (default) or "constant" (see `Config`).
+      laws: The law table, `jaxdem.contact.laws.Laws` or a mapping slot -> entry name (e.g.
+        `laws=dict(rolling="spring_lever", capillary="lsdyna")`); default `Laws()`.
+      rolling, capillary, rolling_law, capillary_law, capillary_on_contact, capillary_walls:
+        keyword conveniences that build the table's entries (`Config`, `Laws.with_options`);
+        None keeps the entry of `laws`. With `laws` given they may only repeat it (a
+        contradiction raises ValueError). capillary_law, capillary_on_contact and
+        capillary_walls need the capillary slot on.
+      rotation: Integrate rotations (see `Config`).
       dtype: 'float32' (default), 'mixed' or 'float64' (see `Config`).
       wall_overlap_tolerance: Largest initial particle-wall overlap allowed, as a fraction of the
         particle radius [-].
-      params: Optional `Params`; with `capillary=True` the interaction range is raised to the
-        largest rupture distance d_crit they give (the capillary law declares its range).
-      capillary_law, capillary_on_contact, capillary_walls: capillary options (see `Config`);
-        they need `capillary=True`. The pair range also covers the sphere-plane bridges (whose
-        volume, of the grain alone, is smaller), and the wall candidates reach that range.
+      params: Optional `Params`: checked against the law table (`contact.laws.check_params`:
+        rolling_lever or fricr_wall set under a table that does not read them raises); with a
+        capillary entry the interaction range is raised to the largest rupture distance d_crit
+        they give (the capillary law declares its range). The pair range also covers the
+        sphere-plane bridges (whose volume, of the grain alone, is smaller), and the wall
+        candidates reach that range.
 
     Raises:
       ValueError naming the field, for negative radius, non-finite values, wrong shapes,
@@ -206,18 +234,13 @@ def make_state(position, radius, *, velocity=None, angular_velocity=None, walls:
         skin = 0.25 * rmax
     if not skin > 0:
         raise ValueError(f"Field 'skin' = {skin} [m] must be > 0")
-    from .contact.capillary import check_capillary_law
-    from .contact.rolling import check_rolling_law
-    check_capillary_law(capillary_law)
-    check_rolling_law(rolling_law)
-    if not capillary:
-        for name, val, default in (("capillary_law", capillary_law, "lsdyna"),
-                                   ("capillary_on_contact", capillary_on_contact, False),
-                                   ("capillary_walls", capillary_walls, False)):
-            if val != default:
-                raise ValueError(f"Field '{name}' = {val!r} needs capillary=True (the capillary slot is off)")
+    table = as_laws(laws).with_options(rolling=rolling, rolling_law=rolling_law, capillary=capillary,
+                                       capillary_law=capillary_law, capillary_on_contact=capillary_on_contact,
+                                       capillary_walls=capillary_walls, strict=laws is not None)
+    if params is not None:
+        check_params(table, params)
     volume_scaled = False
-    if capillary and params is not None:
+    if table.capillary_on and params is not None:
         from .contact.capillary import capillary_range
         cap = capillary_range(rmax, float(params.VOL), float(params.contact_angle))
         volume_scaled = cap >= float(interaction_range)
@@ -248,9 +271,7 @@ def make_state(position, radius, *, velocity=None, angular_velocity=None, walls:
                 raise ValueError(
                     f"Field 'position' [m]: particle {int(pe[k])} overlaps wall {int(we[k])} by {ov[k]:.3g} of its "
                     f"radius (tolerance {wall_overlap_tolerance}); move it out of the wall before starting")
-    config = Config(neighbors=spec, rolling=rolling, rotation=rotation, capillary=capillary, dtype=dtype,
-                    capillary_law=capillary_law, capillary_on_contact=bool(capillary_on_contact),
-                    capillary_walls=bool(capillary_walls), rolling_law=rolling_law)
+    config = Config(neighbors=spec, rotation=rotation, dtype=dtype, laws=table)
     state = State(
         position=xj, velocity=vj, angular_velocity=wj, radius=rj, active=active, walls=walls,
         pairs=pairs, pair_history=zero_history((spec.pair_capacity,), law_dt),

@@ -93,25 +93,28 @@ def test_rolling_torque_cap():
 
 
 def test_rolling_lever_gives_a_fixed_arm_on_every_contact():
-    """rolling_lever = L (eq. (10) read literally): the cap fricr_eff * R_roll * FN is L * FN for
-    any pair of radii and on a wall (R_roll = r_p), unless fricr_wall is given; NaN keeps fricr."""
+    """The entry rolling="spring_lever" (eq. (10) read literally): the cap mu_r * R_roll * FN is
+    rolling_lever * FN for any pair of radii and on a wall (R_roll = r_p) under rolling_wall
+    "same"; under "own" the wall takes fricr_wall; the default entry reads fricr."""
+    from jaxdem.contact import Laws
     from jaxdem.contact.mixing import mix_particle_particle, mix_particle_wall
 
     L = 1.0e-4
+    lever = Laws(rolling="spring_lever")
     r1, r2 = jnp.array([1e-4, 2e-4, 3e-4]), jnp.array([1e-4, 1e-4, 4e-4])
     m1, m2 = 1e-8 * jnp.ones(3), 2e-8 * jnp.ones(3)
-    pp = mix_particle_particle(r1, m1, r2, m2, make_params(rolling_lever=L))
-    np.testing.assert_allclose(np.asarray(pp.fricr * pp.r_roll), L, rtol=1e-6)
+    p = make_params(rolling_lever=L)
+    pp = mix_particle_particle(r1, m1, r2, m2, p, lever)
+    np.testing.assert_allclose(np.asarray(pp.rolling_coefficient * pp.r_roll), L, rtol=1e-6)
     np.testing.assert_allclose(np.asarray(pp.r_roll), np.asarray(r1 * r2 / (r1 + r2)), rtol=1e-6)
-    pw = mix_particle_wall(r1, m1, make_params(rolling_lever=L))
-    np.testing.assert_allclose(np.asarray(pw.fricr * pw.r_roll), L, rtol=1e-6)
-    pw2 = mix_particle_wall(r1, m1, make_params(rolling_lever=L, fricr_wall=0.3))
-    np.testing.assert_allclose(np.asarray(pw2.fricr), 0.3, rtol=1e-6)
+    pw = mix_particle_wall(r1, m1, p, lever)
+    np.testing.assert_allclose(np.asarray(pw.rolling_coefficient * pw.r_roll), L, rtol=1e-6)
+    pw2 = mix_particle_wall(r1, m1, make_params(rolling_lever=L, fricr_wall=0.3), lever.replace(rolling_wall="own"))
+    np.testing.assert_allclose(np.asarray(pw2.rolling_coefficient), 0.3, rtol=1e-6)
     off = mix_particle_particle(r1, m1, r2, m2, make_params(fricr=0.2))
-    np.testing.assert_allclose(np.asarray(off.fricr), 0.2, rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(off.rolling_coefficient), 0.2, rtol=1e-6)
     with pytest.raises(ValueError, match="rolling_lever"):
         make_params(rolling_lever=-1e-4)
-    # With the lever off its NaN stays out of the fricr derivative (double where).
     g = jax.grad(lambda fr: jnp.sum(mix_particle_particle(r1, m1, r2, m2, make_params().replace(fricr=fr)).kr))(0.1)
     assert np.isfinite(float(g)) and float(g) > 0
 

@@ -16,15 +16,15 @@ from helpers import BOX, incline
 R = 2e-4
 
 
-def _on_incline(beta_deg, steps, rotation, rolling_law="spring", **params):
+def _on_incline(beta_deg, steps, rotation, rolling_law="spring", laws=None, **params):
     # float64: the static overlap of a 0.2 mm grain, m g / Kn = 1e-11 m, is below the float32
     # resolution of its position (1.5e-11 m at 0.2 mm); in float32 the contact chatters and the
     # tangential history is lost at each micro-separation (see the engine issue's note).
     with jax.enable_x64(True):
-        return _on_incline64(beta_deg, steps, rotation, rolling_law, **params)
+        return _on_incline64(beta_deg, steps, rotation, rolling_law, laws, **params)
 
 
-def _on_incline64(beta_deg, steps, rotation, rolling_law, **params):
+def _on_incline64(beta_deg, steps, rotation, rolling_law, laws, **params):
     walls, n = incline(beta_deg)
     p = make_params(jnp.float64, **params)
     m = 4 / 3 * math.pi * R**3 * float(p.density)
@@ -32,8 +32,8 @@ def _on_incline64(beta_deg, steps, rotation, rolling_law, **params):
     # Start at the static overlap so the normal transient is small.
     d0 = m * 9.81 * math.cos(math.radians(beta_deg)) / kn
     x0 = n * (R - d0)
-    state, config = make_state([x0], [R], walls=walls, rotation=rotation, dtype="float64", rolling_law=rolling_law,
-                               **BOX)
+    law_kw = dict(rolling_law=rolling_law) if laws is None else dict(laws=laws)
+    state, config = make_state([x0], [R], walls=walls, rotation=rotation, dtype="float64", **law_kw, **BOX)
     p = simulate.resolve_params(p, state.radius)
     s1 = simulate.rollout(state, p, config, steps // 2)
     s2 = simulate.rollout(s1, p, config, steps // 2)
@@ -96,15 +96,16 @@ def test_sphere_rolls_above_atan_fricr_with_analytic_acceleration(law):
     assert abs(float(s.angular_velocity[0, 1])) * R == pytest.approx(abs(v2), rel=0.02)
 
 
-@pytest.mark.parametrize("law", ["spring", "constant"])
+@pytest.mark.parametrize("law", ["spring_lever", "constant_lever"])
 def test_rolling_lever_holds_below_atan_L_over_r_and_rolls_above(law):
     # rolling_lever L = 0.2 R on a plane (R_roll = r_p): Mr = L FN, hold angle atan(0.2) = 11.3
-    # deg whatever fricr says (here 0.1, 5.7 deg: overridden); above it a = 5/7 g (sin b - L/R cos b).
+    # deg whatever fricr says (here 0.1, 5.7 deg: not read); above it a = 5/7 g (sin b - L/R cos b).
     L = 0.2 * R
-    v1, v2, a, s = _on_incline(8.0, 8000, True, law, fricr=0.1, rolling_lever=L, frics=0.9, fricd=0.9)
+    laws = dict(rolling=law)
+    v1, v2, a, s = _on_incline(8.0, 8000, True, laws=laws, fricr=0.1, rolling_lever=L, frics=0.9, fricd=0.9)
     assert abs(v2) < 1e-5 and abs(v2 - v1) < 1e-9, (v1, v2)
     beta = 16.0
-    v1, v2, a, s = _on_incline(beta, 8000, True, law, fricr=0.1, rolling_lever=L, frics=0.9, fricd=0.9)
+    v1, v2, a, s = _on_incline(beta, 8000, True, laws=laws, fricr=0.1, rolling_lever=L, frics=0.9, fricd=0.9)
     b = math.radians(beta)
     assert a == pytest.approx(5.0 / 7.0 * 9.81 * (math.sin(b) - 0.2 * math.cos(b)), rel=0.02), a
 

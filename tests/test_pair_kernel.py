@@ -77,18 +77,20 @@ def _compare(ref, ker, tol):
 
 
 @pytest.mark.parametrize("mode,tol", [("float64", 1e-12), ("mixed", 3e-5), ("float32", 3e-5)])
-@pytest.mark.parametrize("capillary,lever", [(False, float("nan")), (True, float("nan")), (False, 1e-4)])
-def test_pair_kernel_equals_reference(mode, tol, capillary, lever):
-    cfg = Config(neighbors=SPEC, capillary=capillary, dtype=mode)
-    args = _pair_case(mode, rolling_lever=lever)
+@pytest.mark.parametrize("laws,prm", [({}, {}), (dict(capillary="lsdyna"), {}),
+                                      (dict(rolling="spring_lever"), dict(rolling_lever=1e-4))])
+def test_pair_kernel_equals_reference(mode, tol, laws, prm):
+    cfg = Config(neighbors=SPEC, dtype=mode, laws=laws)
+    assert K.supported(cfg)
+    args = _pair_case(mode, **prm)
     ref_fn = functools.partial(pair_reference, cfg)
     ref = jax.jit(ref_fn)(*args)
-    ker = jax.jit(lambda *a: K.pair_forces(*a, rolling=True, capillary=capillary, reference=ref_fn))(*args)
+    ker = jax.jit(lambda *a: K.pair_forces(*a, laws=cfg.laws, reference=ref_fn))(*args)
     assert 0 < float(ref[4][1]) < args[5].shape[0]  # some slots touch, not all
     _compare(ref, ker, tol)
 
 
-def _wall_case(mode, seed=1, N=400, E=1500):
+def _wall_case(mode, seed=1, N=400, E=1500, **prm):
     rng = np.random.default_rng(seed)
     P, Q = _dtypes(mode)
     R, L = 3e-3, 4e-3
@@ -111,7 +113,7 @@ def _wall_case(mode, seed=1, N=400, E=1500):
     ht = rng.normal(size=(E, 3)) * 1e-8
     hr = rng.normal(size=(E, 3)) * 1e-3
     hs = (rng.random(E) < 0.3) * 1.0
-    params = make_params(dtype=P, dt=1e-7, frics=0.5, fricd=0.3, fricr_wall=0.2)
+    params = make_params(dtype=P, dt=1e-7, **{"frics": 0.5, "fricd": 0.3, **prm})
     m = 4 / 3 * np.pi * r**3 * 2650
     acc = rng.normal(size=(N, 6)) * 1e-6
     return ([jnp.asarray(acc, P)] + [jnp.asarray(a, P) for a in (x, v, w, r, m)]
@@ -120,12 +122,15 @@ def _wall_case(mode, seed=1, N=400, E=1500):
 
 
 @pytest.mark.parametrize("mode,tol", [("float64", 1e-12), ("mixed", 3e-5)])
-def test_wall_kernel_equals_reference(mode, tol):
-    cfg = Config(neighbors=SPEC, dtype=mode)
-    args = _wall_case(mode)
+@pytest.mark.parametrize("laws,prm", [(dict(rolling_wall="own"), dict(fricr_wall=0.2)), ({}, {}),
+                                      (dict(rolling="spring_lever"), dict(rolling_lever=1e-4))])
+def test_wall_kernel_equals_reference(mode, tol, laws, prm):
+    cfg = Config(neighbors=SPEC, dtype=mode, laws=laws)
+    args = _wall_case(mode, **prm)
+    assert K.supported_walls(cfg, args[-2])
     ref_fn = functools.partial(wall_reference, cfg)
     ref = jax.jit(ref_fn)(*args)
-    ker = jax.jit(lambda *a: K.wall_forces(*a, rolling=True, reference=ref_fn))(*args)
+    ker = jax.jit(lambda *a: K.wall_forces(*a, laws=cfg.laws, reference=ref_fn))(*args)
     assert np.count_nonzero(np.linalg.norm(np.asarray(ref[4]), axis=1)) > 50  # many entries touch
     _compare(ref, ker, tol)
 
@@ -146,7 +151,7 @@ def test_kernel_derivatives_match_finite_differences():
         a = list(args)
         a[-1] = a[-1].replace(fricr=fricr)
         a[0] = a[0] + shift
-        acc, ht, hr, hs, _ = K.pair_forces(*a, rolling=True, capillary=False, reference=ref_fn)
+        acc, ht, hr, hs, _ = K.pair_forces(*a, laws=cfg.laws, reference=ref_fn)
         return jnp.sum(acc * wf) + 1e-3 * jnp.sum(hr * wh)
 
     f = jax.jit(total)
@@ -175,7 +180,7 @@ def test_kernel_under_vmap_equals_each_member():
     def one(fr):
         a = list(args)
         a[-1] = a[-1].replace(fricr=fr)
-        return K.pair_forces(*a, rolling=True, capillary=False, reference=ref_fn)[0]
+        return K.pair_forces(*a, laws=cfg.laws, reference=ref_fn)[0]
 
     batched = jax.jit(jax.vmap(one))(fricr)
     for k in range(3):

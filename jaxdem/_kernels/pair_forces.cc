@@ -70,9 +70,13 @@ inline V3<T> rotate_to_plane(V3<T> s, V3<T> n) {
   return mul(p, scale);
 }
 
+// Static law choices (jaxdem/pair_kernel.py from the law table jaxdem.contact.laws): the
+// rolling slot on, capillary bridges by distance on, and the rolling lever convention
+// (false: Mr = fricr R_roll FN; true: a fixed lever, Mr = L FN, L = prm[kLever] [m]).
 struct Flags {
   bool rolling;
   bool capillary;
+  bool lever;
 };
 
 // The law slots of contact.model.evaluate for one touching contact (normal, tangential,
@@ -344,7 +348,7 @@ void pair_range(int64_t lo, int64_t hi, int64_t N, const P* pk, const int32_t* p
   c.ndamp = Q(prm[kNdamp]); c.tdamp = Q(prm[kTdamp]);
   c.fric = Q(prm[kFric]); c.fricr = Q(prm[kFricr]); c.rdamp = Q(prm[kRdamp]);
   c.dt = Q(prm[kDt]);
-  c.use_lever = !std::isnan(prm[kLever]);
+  c.use_lever = fl.lever;
   c.lever = c.use_lever ? Q(prm[kLever]) : Q(0);
   c.rolling = fl.rolling;
   c.capillary = fl.capillary;
@@ -556,8 +560,8 @@ ffi::Error pair_forces(ffi::AnyBuffer x, ffi::AnyBuffer v, ffi::AnyBuffer w, ffi
                        ffi::AnyBuffer hs, ffi::AnyBuffer prm, ffi::Result<ffi::AnyBuffer> acc,
                        ffi::Result<ffi::AnyBuffer> ot, ffi::Result<ffi::AnyBuffer> orr,
                        ffi::Result<ffi::AnyBuffer> os, ffi::Result<ffi::AnyBuffer> stats, int64_t rolling,
-                       int64_t capillary, int64_t threads, ffi::ThreadPool pool) {
-  const Flags fl{rolling != 0, capillary != 0};
+                       int64_t capillary, int64_t lever, int64_t threads, ffi::ThreadPool pool) {
+  const Flags fl{rolling != 0, capillary != 0, lever != 0};
   const auto pt = x.element_type();
   const auto qt = ht.element_type();
   if (pi.element_type() != ffi::DataType::S32 || pj.element_type() != ffi::DataType::S32)
@@ -589,7 +593,7 @@ ffi::Error run_walls(ffi::AnyBuffer x, ffi::AnyBuffer v, ffi::AnyBuffer w, ffi::
                      ffi::AnyBuffer cyl_velocity, ffi::AnyBuffer prm, ffi::AnyBuffer acc_in,
                      ffi::Result<ffi::AnyBuffer> acc, ffi::Result<ffi::AnyBuffer> ot, ffi::Result<ffi::AnyBuffer> orr, ffi::Result<ffi::AnyBuffer> os,
                      ffi::Result<ffi::AnyBuffer> entry_force, ffi::Result<ffi::AnyBuffer> wall_force,
-                     ffi::Result<ffi::AnyBuffer> stats, bool rolling) {
+                     ffi::Result<ffi::AnyBuffer> stats, bool rolling, bool use_lever) {
   const int64_t N = r.element_count();
   const int64_t E = wp.element_count();
   const int64_t NP = plane_point.element_count() / 3, NC = cyl_radius.element_count();
@@ -629,7 +633,6 @@ ffi::Error run_walls(ffi::AnyBuffer x, ffi::AnyBuffer v, ffi::AnyBuffer w, ffi::
   const Q k = Q(q[wBulk]), normk = Q(q[wNormk]), sheark = Q(q[wSheark]);
   const Q ndamp = Q(q[wNdamp]), tdamp = Q(q[wTdamp]), rdamp = Q(q[wRdamp]);
   const Q frics = Q(q[wFrics]), fricd = Q(q[wFricd]), fricr = Q(q[wFricr]);
-  const bool use_lever = !std::isnan(q[wLever]);
   const Q lever = use_lever ? Q(q[wLever]) : Q(0);
   const Q dt = Q(q[wDt]);
   const Q sqrt_sheark = std::sqrt(sheark);
@@ -743,7 +746,7 @@ ffi::Error wall_forces(ffi::AnyBuffer x, ffi::AnyBuffer v, ffi::AnyBuffer w, ffi
                        ffi::AnyBuffer cyl_velocity, ffi::AnyBuffer prm, ffi::AnyBuffer acc_in,
                        ffi::Result<ffi::AnyBuffer> acc, ffi::Result<ffi::AnyBuffer> ot, ffi::Result<ffi::AnyBuffer> orr, ffi::Result<ffi::AnyBuffer> os,
                        ffi::Result<ffi::AnyBuffer> entry_force, ffi::Result<ffi::AnyBuffer> wall_force,
-                       ffi::Result<ffi::AnyBuffer> stats, int64_t rolling) {
+                       ffi::Result<ffi::AnyBuffer> stats, int64_t rolling, int64_t lever) {
   const auto pt = x.element_type();
   const auto qt = ht.element_type();
   if (active.element_type() != ffi::DataType::PRED || wp.element_type() != ffi::DataType::S32 ||
@@ -752,7 +755,7 @@ ffi::Error wall_forces(ffi::AnyBuffer x, ffi::AnyBuffer v, ffi::AnyBuffer w, ffi
 #define JAXDEM_WALLS(PT, QT)                                                                                   \
   run_walls<PT, QT>(x, v, w, r, m, active, wp, ww, ht, hr, hs, plane_point, plane_normal, plane_velocity,      \
                     cyl_base, cyl_axis, cyl_radius, cyl_length, cyl_side, cyl_velocity, prm, acc_in, acc, ot, orr, os, \
-                    entry_force, wall_force, stats, rolling != 0)
+                    entry_force, wall_force, stats, rolling != 0, lever != 0)
   if (pt == ffi::DataType::F32 && qt == ffi::DataType::F32) return JAXDEM_WALLS(float, float);
   if (pt == ffi::DataType::F64 && qt == ffi::DataType::F64) return JAXDEM_WALLS(double, double);
   if (pt == ffi::DataType::F64 && qt == ffi::DataType::F32) return JAXDEM_WALLS(double, float);
@@ -782,6 +785,7 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(JaxdemPairForces, pair_forces,
                                   .Ret<ffi::AnyBuffer>()  // (largest overlap / smaller radius, contacts)
                                   .Attr<int64_t>("rolling")
                                   .Attr<int64_t>("capillary")
+                                  .Attr<int64_t>("lever")
                                   .Attr<int64_t>("threads")
                                   .Ctx<ffi::ThreadPool>());
 
@@ -816,4 +820,5 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(JaxdemWallForces, wall_forces,
                                   .Ret<ffi::AnyBuffer>()  // force of each entry on its particle (E, 3)
                                   .Ret<ffi::AnyBuffer>()  // force of the particles on each wall (W, 3)
                                   .Ret<ffi::AnyBuffer>()  // (largest overlap / radius,)
-                                  .Attr<int64_t>("rolling"));
+                                  .Attr<int64_t>("rolling")
+                                  .Attr<int64_t>("lever"));

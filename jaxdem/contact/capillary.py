@@ -1,12 +1,14 @@
 """Capillary liquid bridge (Rabinovich et al. 2005 as implemented in LS-DYNA R8).
 
 Flores-Johnson et al. 2016, eqs. (11)-(13); rupture distance of Lian et al. 1993; spec PHYSICS 4.
-All functions take arrays and broadcast; angles in radians.
+All functions take arrays and broadcast; SI units, angles in radians.
 
-Options (static `Config` switches, spec PHYSICS 3-4): the law `"lsdyna"` (eq. 11, default) or
-`"rabinovich"` (eq. 11 plus the contact-line term of Rabinovich et al. 2005, Langmuir 21:5451);
-bridges formed only on contact and kept until rupture (Willett et al. 2000, Langmuir 16:9396;
-MercuryDPM), see `bridge_flag`; sphere-plane bridges to walls, see `capillary_force_wall`.
+The force laws are `lsdyna_force` (eq. 11, what LS-DYNA keeps) and `rabinovich_force` (eq. 11
+plus the contact-line term of Rabinovich et al. 2005, Langmuir 21:5451), each a function of the
+gap, the effective radius R and the bridge volume V; `FORCES` names them. Which one acts, whether
+bridges form only on contact (Willett et al. 2000, Langmuir 16:9396; MercuryDPM; `bridge_flag`)
+and whether grains bridge to walls (`capillary_force_wall`) are entries of the law table
+(`jaxdem.contact.laws`, slots "capillary" and "capillary_wall"; spec PHYSICS 3-4).
 """
 
 from __future__ import annotations
@@ -15,19 +17,18 @@ import math
 
 import jax.numpy as jnp
 
-__all__ = ["bridge_volume", "rupture_distance", "immersion_distance", "capillary_force", "capillary_radius",
-           "vol_from_saturation", "vol_from_void_ratio", "capillary_range", "capillary_force_rabinovich",
-           "capillary_force_wall", "wall_bridge_volume", "wall_capillary_radius", "wall_rupture_distance",
-           "bridge_flag", "pair_force_fn", "CAPILLARY_LAWS", "check_capillary_law", "capillary_work"]
-
-#: Names of the capillary force laws (`Config.capillary_law`).
-CAPILLARY_LAWS = ("lsdyna", "rabinovich")
+__all__ = ["liquid_volume", "bridge_volume", "rupture_distance", "immersion_distance", "capillary_force",
+           "capillary_radius", "vol_from_saturation", "vol_from_void_ratio", "capillary_range",
+           "capillary_force_rabinovich", "capillary_force_wall", "wall_bridge_volume", "wall_capillary_radius",
+           "wall_rupture_distance", "bridge_flag", "lsdyna_force", "rabinovich_force", "FORCES",
+           "CAPILLARY_LAWS", "check_capillary_law", "capillary_work"]
 
 
 def check_capillary_law(law: str) -> str:
-    """Return `law` if it names a capillary law, else raise ValueError naming the field."""
-    if law not in CAPILLARY_LAWS:
-        raise ValueError(f"Config field 'capillary_law' = {law!r} must be one of {list(CAPILLARY_LAWS)}")
+    """Return `law` if it names a capillary force law of `FORCES`, else raise ValueError naming
+    the keyword `capillary_law` (the make_state / capillary_force_wall convenience)."""
+    if law not in FORCES:
+        raise ValueError(f"Field 'capillary_law' = {law!r} must be one of {list(FORCES)}")
     return law
 
 
@@ -36,9 +37,18 @@ def capillary_radius(r1, r2):
     return 2.0 * r1 * r2 / (r1 + r2)
 
 
+def liquid_volume(cubed_radii, vol):
+    """Eq. (13): V = (4/3) pi (sum of the radii cubed) VOL / 10 [m^3], 0 < VOL <= 1.
+
+    `cubed_radii` [m^3] is r1^3 + r2^3 for a pair, r^3 for a sphere-plane bridge (a wall carries no
+    film). Arrays or Python floats (then a Python float: the neighbour range is fixed on the host).
+    """
+    return (4.0 / 3.0) * math.pi * cubed_radii * vol / 10.0
+
+
 def bridge_volume(r1, r2, vol):
-    """Liquid bridge volume V = (4/3) pi (r1^3 + r2^3) VOL / 10 [m^3], eq. (13); 0 < VOL <= 1."""
-    return (4.0 / 3.0) * jnp.pi * (r1**3 + r2**3) * vol / 10.0
+    """Liquid bridge volume of a pair V = (4/3) pi (r1^3 + r2^3) VOL / 10 [m^3], eq. (13)."""
+    return liquid_volume(r1**3 + r2**3, vol)
 
 
 def rupture_distance(volume, contact_angle):
@@ -68,7 +78,7 @@ def capillary_force(gap, r1, r2, *, surface_tension, contact_angle, vol):
       r1, r2: Radii [m]. surface_tension: gamma [N/m]. contact_angle: theta [rad].
       vol: Volume fraction VOL [-] of eq. (13).
     """
-    return _lsdyna(gap, capillary_radius(r1, r2), bridge_volume(r1, r2, vol), surface_tension, contact_angle)
+    return lsdyna_force(gap, capillary_radius(r1, r2), bridge_volume(r1, r2, vol), surface_tension, contact_angle)
 
 
 def capillary_work(gap, r1, r2, *, surface_tension, contact_angle, vol):
@@ -93,16 +103,18 @@ def capillary_work(gap, r1, r2, *, surface_tension, contact_angle, vol):
     return jnp.where(gap <= dc, w, 0.0)
 
 
-def _lsdyna(gap, R, V, surface_tension, contact_angle):
-    """Eq. (11) [N] for an effective radius R [m] and a bridge volume V [m^3] (see `capillary_force`)."""
+def lsdyna_force(gap, R, V, surface_tension, contact_angle):
+    """Eq. (11) [N] for a gap [m], an effective radius R [m] and a bridge volume V [m^3], zero
+    beyond the rupture distance (see `capillary_force`); gamma [N/m], theta [rad]."""
     f0 = 2.0 * jnp.pi * R * surface_tension * jnp.cos(contact_angle)
     ds = jnp.maximum(gap, 0.0)
     f = f0 * (1.0 - ds / jnp.sqrt(ds * ds + 2.0 * V / (jnp.pi * R)))
     return jnp.where(gap <= rupture_distance(V, contact_angle), f, 0.0)
 
 
-def _rabinovich(gap, R, V, surface_tension, contact_angle):
-    """Full Rabinovich force [N] for R [m] and V [m^3] (see `capillary_force_rabinovich`)."""
+def rabinovich_force(gap, R, V, surface_tension, contact_angle):
+    """Rabinovich et al. 2005 with the contact-line term [N] for a gap [m], R [m] and V [m^3], zero
+    beyond the rupture distance (see `capillary_force_rabinovich`); gamma [N/m], theta [rad]."""
     a = V / (jnp.pi * R)
     ds = jnp.maximum(gap, 0.0)
     s = jnp.sqrt(ds * ds + 2.0 * a)
@@ -114,7 +126,11 @@ def _rabinovich(gap, R, V, surface_tension, contact_angle):
     return jnp.where(gap <= rupture_distance(V, contact_angle), f, 0.0)
 
 
-_LAWS = {"lsdyna": _lsdyna, "rabinovich": _rabinovich}
+#: The capillary force laws by name, each (gap, R, V, surface_tension, contact_angle) -> F [N].
+FORCES = {"lsdyna": lsdyna_force, "rabinovich": rabinovich_force}
+
+#: Names of the force laws (the `capillary_law` keyword of make_state).
+CAPILLARY_LAWS = tuple(FORCES)
 
 
 def capillary_force_rabinovich(gap, r1, r2, *, surface_tension, contact_angle, vol):
@@ -137,7 +153,7 @@ def capillary_force_rabinovich(gap, r1, r2, *, surface_tension, contact_angle, v
       r1, r2: Radii [m]. surface_tension: gamma [N/m]. contact_angle: theta [rad].
       vol: Volume fraction VOL [-] of eq. (13), 0 < VOL <= 1.
     """
-    return _rabinovich(gap, capillary_radius(r1, r2), bridge_volume(r1, r2, vol), surface_tension, contact_angle)
+    return rabinovich_force(gap, capillary_radius(r1, r2), bridge_volume(r1, r2, vol), surface_tension, contact_angle)
 
 
 def wall_capillary_radius(r):
@@ -149,7 +165,7 @@ def wall_capillary_radius(r):
 def wall_bridge_volume(r, vol):
     """Sphere-plane bridge volume V = (4/3) pi r^3 VOL / 10 [m^3]: eq. (13) with the grain's share
     only (a wall carries no water film; the particle brings the liquid it would give a pair)."""
-    return (4.0 / 3.0) * jnp.pi * r**3 * vol / 10.0
+    return liquid_volume(r**3, vol)
 
 
 def wall_rupture_distance(r, vol, contact_angle):
@@ -171,15 +187,10 @@ def capillary_force_wall(gap, r, *, surface_tension, contact_angle, vol, law: st
     Args:
       gap: Surface separation ds = (distance of the centre to the wall) - r [m].
       r: Particle radius [m]. surface_tension: gamma [N/m]. contact_angle: theta [rad].
-      vol: VOL [-] of eq. (13). law: "lsdyna" or "rabinovich" (static).
+      vol: VOL [-] of eq. (13). law: a name of `FORCES`, "lsdyna" or "rabinovich" (static).
     """
-    fn = _LAWS[check_capillary_law(law)]
+    fn = FORCES[check_capillary_law(law)]
     return fn(gap, wall_capillary_radius(r), wall_bridge_volume(r, vol), surface_tension, contact_angle)
-
-
-def pair_force_fn(law: str):
-    """The pair force function (gap, r1, r2, *, surface_tension, contact_angle, vol) of `law`."""
-    return {"lsdyna": capillary_force, "rabinovich": capillary_force_rabinovich}[check_capillary_law(law)]
 
 
 def bridge_flag(previous, overlap, intact):
@@ -224,5 +235,6 @@ def vol_from_void_ratio(saturation, void_ratio, coordination):
 
 
 def capillary_range(r_max, vol, contact_angle):
-    """Largest rupture distance d_crit [m] over pairs of radius up to r_max [m] (neighbour cutoff)."""
-    return float((1.0 + 0.5 * contact_angle) * ((4.0 / 3.0) * math.pi * 2.0 * r_max**3 * vol / 10.0) ** (1.0 / 3.0))
+    """Largest rupture distance d_crit [m] over pairs of radius up to r_max [m] (neighbour cutoff),
+    on the host: r_max [m], vol [-], contact_angle [rad] as Python floats."""
+    return float((1.0 + 0.5 * contact_angle) * liquid_volume(2.0 * r_max**3, vol) ** (1.0 / 3.0))

@@ -1,8 +1,9 @@
 """The contact model: law slots in a fixed order (normal, tangential, rolling, capillary).
 
-`evaluate` applies the laws to one contact's geometry and mixed properties and returns the force
-and torques on both bodies plus the new per-contact history. The history layout is declared by
-`history_spec` so the neighbour adapter can keep it keyed by pair across rebuilds.
+`evaluate` applies the laws of the table (`jaxdem.contact.laws.Laws`) to one contact's geometry
+and mixed properties and returns the force and torques on both bodies plus the new per-contact
+history. The history layout is declared by `history_spec` so the neighbour adapter can keep it
+keyed by pair across rebuilds.
 """
 
 from __future__ import annotations
@@ -14,10 +15,8 @@ import jax.numpy as jnp
 
 from .capillary import bridge_flag
 from .geometry import ContactGeometry
+from .laws import Laws
 from .mixing import ContactMix
-from .normal import normal_force
-from .rolling import rolling_torque, rolling_torque_constant
-from .tangential import tangential_force
 
 __all__ = ["ContactResult", "history_spec", "zero_history", "evaluate"]
 
@@ -26,7 +25,8 @@ def history_spec() -> dict[str, tuple[int, ...]]:
     """Per-contact history fields and their trailing shapes.
 
     "bridge" is the capillary bridge flag (1: a bridge formed on contact and not yet ruptured),
-    used only with `Config.capillary_on_contact`; otherwise it stays zero.
+    used only by the on-contact capillary entries (`laws.CapillaryLaw.on_contact`); otherwise it
+    stays zero.
     """
     return {"tangential": (3,), "rolling": (3,), "sliding": (), "bridge": ()}
 
@@ -56,17 +56,19 @@ class ContactResult:
     history: dict
 
 
-def evaluate(geom: ContactGeometry, mix: ContactMix, history: dict, dt, *, rolling: bool = True,
-             capillary_fn=None, valid=None, capillary_intact_fn=None, rolling_law: str = "spring") -> ContactResult:
-    """Apply the law slots to one contact (broadcasts over leading axes).
+def evaluate(geom: ContactGeometry, mix: ContactMix, history: dict, dt, *, laws: Laws = Laws(),
+             capillary_fn=None, valid=None, capillary_intact_fn=None) -> ContactResult:
+    """Apply the law slots of `laws` to one contact (broadcasts over leading axes).
 
     Args:
       geom: `ContactGeometry`. mix: `ContactMix`. history: dict per `history_spec`.
-      dt: Time step [s]. rolling: static switch for the rolling slot.
-      rolling_law: "spring" (elastic-plastic, history "rolling") or "constant" (directional
-        torque with a no-reversal limiter; history "rolling" stays zero). See `contact.rolling`.
+      dt: Time step [s].
+      laws: The law table (static): its "normal", "tangential" and "rolling" entries run here
+        (a rolling entry without a torque law leaves the slot off; "constant" keeps the history
+        "rolling" at zero).
       capillary_fn: None, or a function (geom) -> attractive force magnitude [N] (the capillary
-        slot, which sees the gap and so acts before contact).
+        slot, which sees the gap and so acts before contact); the caller builds it from the
+        "capillary" entry with the pair or sphere-plane R and V.
       valid: Optional boolean mask (padding slots get exactly zero force and history).
       capillary_intact_fn: None (bridges act at any gap up to rupture: LS-DYNA), or a function
         (geom) -> bool "gap within the rupture distance": bridges then form only on contact and
@@ -77,12 +79,10 @@ def evaluate(geom: ContactGeometry, mix: ContactMix, history: dict, dt, *, rolli
         in_contact = in_contact & valid
     n = geom.normal
     # Slot 1: normal (eqs. 3, 7, 8), clipped so a contact never pulls.
-    fn = jnp.where(in_contact, normal_force(geom.overlap, geom.overlap_rate, mix.kn, mix.meff, mix.ndamp), 0.0)
+    fn = jnp.where(in_contact, laws.entry("normal").force(geom, mix), 0.0)
     # Slot 2: tangential spring + dashpot + Coulomb (eqs. 6, 9).
-    ft, xi, sliding = tangential_force(
-        history["tangential"], geom.v_t, n, fn, mix.kt, mix.meff, mix.tdamp,
-        mix.mu_static, mix.mu_dynamic, history["sliding"], dt, in_contact,
-    )
+    ft, xi, sliding = laws.entry("tangential").force(history["tangential"], history["sliding"], geom, mix, fn, dt,
+                                                     in_contact)
     # Torque of the tangential force about each centre: lever -arm1 n on body 1, +arm2 n on 2.
     t1 = -jnp.cross(geom.arm1[..., None] * n, ft)
     t2 = -jnp.cross(geom.arm2[..., None] * n, ft)
@@ -90,16 +90,9 @@ def evaluate(geom: ContactGeometry, mix: ContactMix, history: dict, dt, *, rolli
     if "bridge" in history:
         new_history["bridge"] = history["bridge"]
     # Slot 3: rolling resistance (eq. 10 with R_roll).
-    if rolling and rolling_law == "constant":
-        mr = rolling_torque_constant(geom.w_roll, fn, mix.inertia_spin, mix.fricr, mix.r_roll, dt, in_contact)
-        t1 = t1 + mr
-        t2 = t2 - mr
-        new_history["rolling"] = jnp.zeros_like(history["rolling"])
-    elif rolling:
-        mr, theta = rolling_torque(
-            history["rolling"], geom.w_roll, n, fn, mix.kr, mix.inertia_roll, mix.rdamp,
-            mix.fricr, mix.r_roll, dt, in_contact,
-        )
+    torque = laws.entry("rolling").torque
+    if torque is not None:
+        mr, theta = torque(history["rolling"], geom, mix, fn, dt, in_contact)
         t1 = t1 + mr
         t2 = t2 - mr
         new_history["rolling"] = theta

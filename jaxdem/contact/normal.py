@@ -7,7 +7,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-__all__ = ["normal_stiffness", "normal_damping_coefficient", "normal_force", "restitution_coefficient"]
+__all__ = ["normal_stiffness", "normal_damping_coefficient", "normal_force", "restitution_coefficient",
+           "linear_law"]
 
 
 def normal_stiffness(k1, r1, k2, r2, normk):
@@ -59,3 +60,9 @@ def restitution_coefficient(ndamp, clipped: bool = True):
         psi = jnp.pi - jnp.arctan2(2.0 * z * s, 1.0 - 2.0 * z * z)
         return jnp.exp(-z * psi / s)
     return jnp.exp(-jnp.pi * z / s)
+
+
+def linear_law(geom, mix):
+    """The "normal" slot with `normal_force`: FN [N] of a `ContactGeometry` and its `ContactMix`
+    (eqs. 3, 7, 8). The signature of every normal law of the table."""
+    return normal_force(geom.overlap, geom.overlap_rate, mix.kn, mix.meff, mix.ndamp)

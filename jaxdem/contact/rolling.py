@@ -1,12 +1,15 @@
-"""Rolling resistance capped at Mr = fricr R_roll FN: two laws, chosen by `Config.rolling_law`.
+"""Rolling resistance capped at Mr = mu_r R_roll FN: the law functions of the "rolling" slot.
 
-Flores-Johnson et al. 2016, eq. (10) with the length the paper's form lacks (spec PHYSICS 2).
+Flores-Johnson et al. 2016, eq. (10) with the length the paper's form lacks (spec PHYSICS 2). The
+effective coefficient mu_r (`ContactMix.rolling_coefficient`) is fricr, or L / R_roll for a fixed
+lever L [m]: which one is the lever convention of the law-table entry (`jaxdem.contact.laws`).
 
-- "spring" (default): the elastic-plastic spring-dashpot of Ai, Chen, Rotter & Ooi 2011 (Powder
-  Technol. 206, 269), "type C" (LIGGGHTS `epsd`): elastic below Mr, so a rolled contact stores
-  energy (at most Mr^2 / (2 k_r)) that it can give back.
-- "constant": Ai et al.'s "type A" constant directional torque -Mr w/|w| (LIGGGHTS `cdt`), purely
-  dissipative, with a limiter: per contact, the torque never exceeds the one that stops the
+- `spring_law` (entries "spring", "spring_lever"; the default): the elastic-plastic
+  spring-dashpot of Ai, Chen, Rotter & Ooi 2011 (Powder Technol. 206, 269), "type C" (LIGGGHTS
+  `epsd`): elastic below Mr, so a rolled contact stores energy (at most Mr^2 / (2 k_r)) that it
+  can give back.
+- `constant_law` (entries "constant", "constant_lever"): Ai et al.'s "type A" constant
+  directional torque -Mr w/|w| (LIGGGHTS `cdt`), purely dissipative, with a limiter: per contact, the torque never exceeds the one that stops the
   relative rotation in one step (I_spin |w| / dt), so it cannot reverse the spin. On a slope
   below atan(fricr) a sphere then creeps at a small steady speed of the order of one step of the
   driving torque (0.2 mm grain at 4 deg, fricr 0.1: 1.3e-3 rad/s, 2.6e-7 m/s at dt = 1.5e-7 s;
@@ -19,16 +22,8 @@ import jax.numpy as jnp
 
 from .tangential import _e, _norm, rotate_to_tangent_plane
 
-__all__ = ["ROLLING_LAWS", "check_rolling_law", "rolling_radius", "rolling_stiffness", "rolling_torque",
-           "rolling_torque_constant"]
-
-ROLLING_LAWS = ("spring", "constant")
-
-
-def check_rolling_law(law) -> None:
-    """Raise ValueError unless `law` is one of `ROLLING_LAWS`."""
-    if law not in ROLLING_LAWS:
-        raise ValueError(f"Config field 'rolling_law' = {law!r} must be one of {ROLLING_LAWS}")
+__all__ = ["rolling_radius", "rolling_stiffness", "rolling_torque", "rolling_torque_constant", "spring_law",
+           "constant_law"]
 
 
 def rolling_radius(r1, r2):
@@ -51,7 +46,8 @@ def rolling_torque(spring, w_roll, normal, fn, kr, inertia_roll, rdamp, fricr, r
       fn: Clipped normal force [N].
       kr: Rolling stiffness [N m/rad] (`rolling_stiffness`).
       inertia_roll: Effective rolling inertia [kg m^2] (Ai et al. 2011, eq. 19), for the damper.
-      rdamp: Rolling damping ratio [-]; fricr: rolling coefficient [-]; r_roll: rolling radius [m].
+      rdamp: Rolling damping ratio [-]; fricr: effective rolling coefficient mu_r [-] (the cap is
+        fricr r_roll FN); r_roll: rolling radius [m].
       dt: Time step [s]; in_contact: Boolean (...).
 
     Returns:
@@ -85,7 +81,7 @@ def rolling_torque_constant(w_roll, fn, inertia_spin, fricr, r_roll, dt, in_cont
       w_roll: Relative rolling angular velocity w1 - w2 projected on the tangent plane [rad/s], (..., 3).
       fn: Clipped normal force [N]. inertia_spin: Effective spin inertia [kg m^2]
         (`ContactMix.inertia_spin`: I1 I2 / (I1 + I2), I = 2/5 m r^2).
-      fricr: Rolling coefficient [-]. r_roll: Rolling radius [m]. dt: Time step [s].
+      fricr: Effective rolling coefficient mu_r [-]. r_roll: Rolling radius [m]. dt: Time step [s].
       in_contact: Boolean (...).
 
     Returns:
@@ -96,3 +92,20 @@ def rolling_torque_constant(w_roll, fn, inertia_spin, fricr, r_roll, dt, in_cont
     mag = jnp.minimum(fricr * r_roll * fn, inertia_spin * speed / dt)
     m = -w_roll * _e(mag / speed)
     return jnp.where(_e(in_contact), m, 0.0)
+
+
+def spring_law(spring, geom, mix, fn, dt, in_contact):
+    """The "rolling" slot with `rolling_torque` (type C): (torque on body 1 [N m], new spring [rad]).
+
+    The signature of every rolling law of the table: stored rolling rotation [rad] (..., 3),
+    `ContactGeometry`, `ContactMix`, clipped normal force [N], time step [s], contact mask.
+    """
+    return rolling_torque(spring, geom.w_roll, geom.normal, fn, mix.kr, mix.inertia_roll, mix.rdamp,
+                          mix.rolling_coefficient, mix.r_roll, dt, in_contact)
+
+
+def constant_law(spring, geom, mix, fn, dt, in_contact):
+    """The "rolling" slot with `rolling_torque_constant` (type A); its history stays zero."""
+    m = rolling_torque_constant(geom.w_roll, fn, mix.inertia_spin, mix.rolling_coefficient, mix.r_roll, dt,
+                                in_contact)
+    return m, jnp.zeros_like(spring)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-__all__ = ["rotate_to_tangent_plane", "tangential_force"]
+__all__ = ["rotate_to_tangent_plane", "tangential_force", "coulomb_law"]
 
 _TINY = 1e-30
 
@@ -74,3 +74,11 @@ def tangential_force(spring, v_t, normal, fn, kt, meff, tdamp, mu_static, mu_dyn
     f = jnp.where(_e(in_contact), f, 0.0)
     new_sliding = jnp.where(in_contact & slip, 1.0, 0.0).astype(f.dtype)
     return f, xi, new_sliding
+
+
+def coulomb_law(spring, sliding, geom, mix, fn, dt, in_contact):
+    """The "tangential" slot with `tangential_force` (eqs. 6, 8, 9): (force on body 1 [N], new
+    spring [m], new sliding flag). The signature of every tangential law of the table: stored
+    spring [m] (..., 3), sliding flag (...), `ContactGeometry`, `ContactMix`, FN [N], dt [s], mask."""
+    return tangential_force(spring, geom.v_t, geom.normal, fn, mix.kt, mix.meff, mix.tdamp, mix.mu_static,
+                            mix.mu_dynamic, sliding, dt, in_contact)

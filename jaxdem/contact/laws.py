@@ -1,0 +1,311 @@
+"""The law table: which law fills each contact slot (static, hashable; carried by `Config.laws`).
+
+A contact is geometry (`contact.geometry`), parameter mixing (`contact.mixing`) and one law per
+slot (`contact.model.evaluate`), as in Yade and MercuryDPM; the table, like MuJoCo MJX's collision
+table, maps each slot to a registered entry by name:
+
+  slot            registry          entries (default first)
+  normal          NORMAL            "linear"
+  tangential      TANGENTIAL        "coulomb"
+  rolling         ROLLING           "spring", "constant", "spring_lever", "constant_lever", "none"
+  rolling_wall    ROLLING_WALL      "same", "own"
+  capillary       CAPILLARY         "none", "lsdyna", "lsdyna_on_contact", "rabinovich",
+                                    "rabinovich_on_contact"
+  capillary_wall  CAPILLARY_WALL    "none", "sphere_plane"
+
+Each entry names the law function(s) it runs and the `Params` fields that feed it (`fields`):
+the table, not a value of a parameter, says which field acts. A field that only some entries
+read (`OPTIONAL_FIELDS`: rolling_lever, fricr_wall) must stay at its default under a table that
+does not read it (`check_params`), so a value is never silently ignored.
+
+A new option is one entry: write its law function with the slot's signature (see the entry
+class), register an instance in the slot's registry under a new name, and select it with
+`Laws(slot="name")`. The compiled CPU kernel (`jaxdem.pair_kernel`) runs only the entries it
+lists in `pair_kernel.KERNEL_ENTRIES`; any other entry runs on the pure-JAX path.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable, Mapping
+
+from . import capillary as _cap
+from .normal import linear_law
+from .rolling import constant_law, rolling_radius, spring_law
+from .tangential import coulomb_law
+
+__all__ = ["NormalLaw", "TangentialLaw", "RollingLaw", "WallRollingLaw", "CapillaryLaw", "WallCapillaryLaw",
+           "NORMAL", "TANGENTIAL", "ROLLING", "ROLLING_WALL", "CAPILLARY", "CAPILLARY_WALL", "REGISTRIES",
+           "OPTIONAL_FIELDS", "Laws", "as_laws", "check_params"]
+
+
+@dataclasses.dataclass(frozen=True)
+class NormalLaw:
+    """A "normal" entry. force: (ContactGeometry, ContactMix) -> FN [N] (`normal.linear_law`)."""
+
+    force: Callable
+    fields: tuple[str, ...] = ("youngs_modulus", "poisson_ratio", "NORMK", "NDAMP")
+
+
+@dataclasses.dataclass(frozen=True)
+class TangentialLaw:
+    """A "tangential" entry. force: (spring [m], sliding, geom, mix, FN [N], dt [s], in_contact) ->
+    (force on body 1 [N], new spring [m], new sliding flag) (`tangential.coulomb_law`)."""
+
+    force: Callable
+    fields: tuple[str, ...] = ("SHEARK", "TDAMP", "fric", "frics", "fricd")
+
+
+@dataclasses.dataclass(frozen=True)
+class RollingLaw:
+    """A "rolling" entry.
+
+    Attributes:
+      torque: (spring [rad], geom, mix, FN [N], dt [s], in_contact) -> (torque on body 1 [N m],
+        new spring [rad]) (`rolling.spring_law`, `rolling.constant_law`); None: slot off.
+      lever: Lever convention of the cap Mr = mu_r R_roll FN: "fricr" (mu_r = fricr, Mr = fricr
+        R_roll FN) or "fixed" (Mr = L FN with the length L = Params.rolling_lever [m], i.e.
+        mu_r = L / R_roll: eq. (10) read literally, LS-DYNA's fricr as a length).
+      radius: R_roll [m] of a pair, (r1, r2) -> R_roll (`rolling.rolling_radius`, r1 r2 / (r1 + r2));
+        a wall contact uses the particle radius.
+      kind: The torque law's short name ("spring", "constant", "none"), the `rolling_law` keyword.
+      fields: Params fields read (the grain-grain coefficient or lever, and the damping).
+    """
+
+    torque: Callable | None
+    lever: str
+    radius: Callable = rolling_radius
+    kind: str = "spring"
+    fields: tuple[str, ...] = ()
+
+    def __post_init__(self):
+        if self.lever not in ("fricr", "fixed"):
+            raise ValueError(f"RollingLaw field 'lever' = {self.lever!r} must be 'fricr' or 'fixed'")
+
+
+@dataclasses.dataclass(frozen=True)
+class WallRollingLaw:
+    """A "rolling_wall" entry: the rolling coefficient of particle-wall contacts (same torque law).
+
+    Attributes:
+      own: False: as grain-grain (the "rolling" entry's lever convention with its field, fricr or
+        rolling_lever, with R_roll = r_p); True: its own coefficient, Mr = fricr_wall r_p FN.
+      fields: Params fields read.
+    """
+
+    own: bool
+    fields: tuple[str, ...] = ()
+
+
+@dataclasses.dataclass(frozen=True)
+class CapillaryLaw:
+    """A "capillary" entry (grain-grain liquid bridges).
+
+    Attributes:
+      force: (gap [m], R [m], V [m^3], surface_tension [N/m], contact_angle [rad]) -> F [N]
+        (`capillary.lsdyna_force`, `capillary.rabinovich_force`); None: slot off.
+      on_contact: False: a bridge acts at any gap up to rupture (LS-DYNA); True: it forms on contact
+        and lasts until the gap exceeds d_crit (Willett et al. 2000; MercuryDPM; history "bridge").
+      name: The force law's name in `capillary.FORCES` (the `capillary_law` keyword).
+    """
+
+    force: Callable | None
+    on_contact: bool = False
+    name: str = "lsdyna"
+    fields: tuple[str, ...] = ("surface_tension", "contact_angle", "VOL")
+
+
+@dataclasses.dataclass(frozen=True)
+class WallCapillaryLaw:
+    """A "capillary_wall" entry: sphere-plane bridges with the pair entry's force law and its
+    on-contact rule (R = 2 r, V of the grain alone; `capillary.capillary_force_wall`), or none."""
+
+    bridges: bool
+    fields: tuple[str, ...] = ()
+
+
+_ROLL_FIELDS = {"fricr": ("fricr", "rdamp"), "fixed": ("rolling_lever", "rdamp")}
+
+NORMAL: dict[str, NormalLaw] = {"linear": NormalLaw(linear_law)}
+TANGENTIAL: dict[str, TangentialLaw] = {"coulomb": TangentialLaw(coulomb_law)}
+ROLLING: dict[str, RollingLaw] = {
+    "spring": RollingLaw(spring_law, "fricr", kind="spring", fields=_ROLL_FIELDS["fricr"]),
+    "constant": RollingLaw(constant_law, "fricr", kind="constant", fields=("fricr",)),
+    "spring_lever": RollingLaw(spring_law, "fixed", kind="spring", fields=_ROLL_FIELDS["fixed"]),
+    "constant_lever": RollingLaw(constant_law, "fixed", kind="constant", fields=("rolling_lever",)),
+    "none": RollingLaw(None, "fricr", kind="none"),
+}
+ROLLING_WALL: dict[str, WallRollingLaw] = {"same": WallRollingLaw(False), "own": WallRollingLaw(True, ("fricr_wall",))}
+CAPILLARY: dict[str, CapillaryLaw] = {
+    "none": CapillaryLaw(None, fields=()),
+    "lsdyna": CapillaryLaw(_cap.lsdyna_force),
+    "lsdyna_on_contact": CapillaryLaw(_cap.lsdyna_force, on_contact=True),
+    "rabinovich": CapillaryLaw(_cap.rabinovich_force, name="rabinovich"),
+    "rabinovich_on_contact": CapillaryLaw(_cap.rabinovich_force, on_contact=True, name="rabinovich"),
+}
+CAPILLARY_WALL: dict[str, WallCapillaryLaw] = {"none": WallCapillaryLaw(False), "sphere_plane": WallCapillaryLaw(True)}
+
+#: Slot name -> its registry.
+REGISTRIES: dict[str, dict] = {"normal": NORMAL, "tangential": TANGENTIAL, "rolling": ROLLING,
+                               "rolling_wall": ROLLING_WALL, "capillary": CAPILLARY, "capillary_wall": CAPILLARY_WALL}
+
+#: Params fields that only some entries read; under a table that reads none of them they must keep
+#: their `make_params` default (`check_params`).
+OPTIONAL_FIELDS = ("rolling_lever", "fricr_wall")
+
+
+@dataclasses.dataclass(frozen=True)
+class Laws:
+    """The law of every contact slot, by entry name (static and hashable: a change recompiles).
+
+    Attributes:
+      normal: `NORMAL` entry ("linear": linear spring-dashpot, eqs. 3, 4, 7, 8).
+      tangential: `TANGENTIAL` entry ("coulomb": spring, dashpot, static/dynamic Coulomb cap, eqs. 6, 9).
+      rolling: `ROLLING` entry: "spring" (default; Ai et al. 2011 type C, Mr = fricr R_roll FN),
+        "constant" (type A with a no-reversal limiter), "spring_lever" / "constant_lever" (the
+        same with a fixed lever, Mr = rolling_lever FN), "none" (slot off).
+      rolling_wall: `ROLLING_WALL` entry: "same" (default; grain-grain coefficient or lever with
+        R_roll = r_p) or "own" (Mr = fricr_wall r_p FN).
+      capillary: `CAPILLARY` entry: "none" (default), "lsdyna" (eq. 11 acting by distance, as
+        LS-DYNA), "rabinovich" (with the contact-line term), "*_on_contact" (bridges formed on
+        contact, kept to rupture).
+      capillary_wall: `CAPILLARY_WALL` entry: "none" (default, as LS-DYNA) or "sphere_plane"
+        (grain-wall bridges; needs a capillary entry other than "none").
+    """
+
+    normal: str = "linear"
+    tangential: str = "coulomb"
+    rolling: str = "spring"
+    rolling_wall: str = "same"
+    capillary: str = "none"
+    capillary_wall: str = "none"
+
+    def __post_init__(self):
+        for slot, name in self.slots().items():
+            reg = REGISTRIES[slot]
+            if not isinstance(name, str) or name not in reg:
+                raise ValueError(f"Laws field '{slot}' = {name!r} must be one of {list(reg)}")
+        if CAPILLARY_WALL[self.capillary_wall].bridges and CAPILLARY[self.capillary].force is None:
+            raise ValueError(f"Laws field 'capillary_wall' = {self.capillary_wall!r} needs a capillary entry "
+                             f"other than 'none' (the wall bridges use its force law)")
+
+    def slots(self) -> dict[str, str]:
+        """Slot -> entry name."""
+        return {"normal": self.normal, "tangential": self.tangential, "rolling": self.rolling,
+                "rolling_wall": self.rolling_wall, "capillary": self.capillary, "capillary_wall": self.capillary_wall}
+
+    def entry(self, slot: str):
+        """The registered entry of `slot` (e.g. `laws.entry("rolling")` -> a `RollingLaw`)."""
+        return REGISTRIES[slot][self.slots()[slot]]
+
+    def replace(self, **slots: str) -> "Laws":
+        """A copy with the named slots set to other entries."""
+        return dataclasses.replace(self, **slots)
+
+    def fields(self) -> dict[str, tuple[str, ...]]:
+        """Slot -> the Params fields its entry reads."""
+        return {slot: self.entry(slot).fields for slot in REGISTRIES}
+
+    # The keyword view of the table (make_state's rolling=, capillary=, rolling_law=, ...).
+    @property
+    def rolling_on(self) -> bool:
+        return self.entry("rolling").torque is not None
+
+    @property
+    def rolling_law(self) -> str:
+        """The rolling torque law: "spring" or "constant" ("spring" where the slot is off)."""
+        kind = self.entry("rolling").kind
+        return "spring" if kind == "none" else kind
+
+    @property
+    def capillary_on(self) -> bool:
+        return self.entry("capillary").force is not None
+
+    @property
+    def capillary_law(self) -> str:
+        """The capillary force law's name in `capillary.FORCES` ("lsdyna" where the slot is off)."""
+        return self.entry("capillary").name
+
+    @property
+    def capillary_on_contact(self) -> bool:
+        return self.entry("capillary").on_contact
+
+    @property
+    def capillary_walls(self) -> bool:
+        return self.entry("capillary_wall").bridges
+
+    def with_options(self, *, rolling: bool | None = None, rolling_law: str | None = None,
+                     capillary: bool | None = None, capillary_law: str | None = None,
+                     capillary_on_contact: bool | None = None, capillary_walls: bool | None = None,
+                     strict: bool = False) -> "Laws":
+        """The table after the keyword conveniences (None: keep this table's value).
+
+        rolling (slot on/off) and rolling_law ("spring" or "constant") pick the ROLLING entry of
+        that torque law with this table's lever convention; capillary (on/off), capillary_law
+        ("lsdyna" or "rabinovich") and capillary_on_contact pick the CAPILLARY entry;
+        capillary_walls picks CAPILLARY_WALL. A capillary option other than its default with the
+        slot off raises ValueError naming it. strict: raise where a keyword contradicts this table.
+        """
+        old = self
+        lever = self.entry("rolling").lever
+        on = self.rolling_on if rolling is None else bool(rolling)
+        law = self.rolling_law if rolling_law is None else rolling_law
+        if law not in ("spring", "constant"):
+            raise ValueError(f"Field 'rolling_law' = {law!r} must be one of ['spring', 'constant']")
+        kind = law if on else "none"
+        rname = next(n for n, e in ROLLING.items() if e.kind == kind and (kind == "none" or e.lever == lever))
+        cap_on = self.capillary_on if capillary is None else bool(capillary)
+        cap_law = self.capillary_law if capillary_law is None else _cap.check_capillary_law(capillary_law)
+        oc = self.capillary_on_contact if capillary_on_contact is None else bool(capillary_on_contact)
+        walls = self.capillary_walls if capillary_walls is None else bool(capillary_walls)
+        if not cap_on:
+            for name, val, default in (("capillary_law", cap_law, "lsdyna"), ("capillary_on_contact", oc, False),
+                                       ("capillary_walls", walls, False)):
+                if val != default:
+                    raise ValueError(f"Field '{name}' = {val!r} needs capillary=True (the capillary slot is off)")
+            cname = "none"
+        else:
+            cname = next(n for n, e in CAPILLARY.items() if e.force is not None and e.name == cap_law
+                         and e.on_contact == oc)
+        new = dataclasses.replace(self, rolling=rname, capillary=cname,
+                                  capillary_wall="sphere_plane" if walls else "none")
+        if strict and new != old:
+            a, b = old.slots(), new.slots()
+            changed = {s: (a[s], b[s]) for s in a if a[s] != b[s]}
+            raise ValueError(f"The keyword options contradict laws= (slot: (laws=, keywords)) {changed}; "
+                             f"give the entries in laws= only")
+        return new
+
+
+def as_laws(laws: "Laws | Mapping[str, str] | None") -> Laws:
+    """A `Laws` from a `Laws`, a mapping slot -> entry name (other slots default), or None."""
+    if laws is None:
+        return Laws()
+    if isinstance(laws, Laws):
+        return laws
+    if isinstance(laws, Mapping):
+        unknown = sorted(set(laws) - set(REGISTRIES))
+        if unknown:
+            raise ValueError(f"Unknown law slot(s) {unknown}; slots: {list(REGISTRIES)}")
+        return Laws(**dict(laws))
+    raise ValueError(f"Field 'laws' = {laws!r} must be a Laws or a mapping slot -> entry name")
+
+
+def check_params(laws: Laws, params: Any) -> None:
+    """Raise ValueError where `params` set a field of `OPTIONAL_FIELDS` that no entry of `laws`
+    reads (its value would be ignored), naming the field and the entry that reads it."""
+    import numpy as np
+
+    from ..params import default_value
+
+    read = {f for fs in laws.fields().values() for f in fs}
+    readers = {"rolling_lever": "rolling='spring_lever' (or 'constant_lever')", "fricr_wall": "rolling_wall='own'"}
+    values = {"rolling_lever": params.rolling_lever, "fricr_wall": params.fricr_wall}
+    for name in OPTIONAL_FIELDS:
+        if name in read:
+            continue
+        value = np.asarray(values[name])
+        if np.any(value != np.asarray(default_value(name), dtype=value.dtype)):
+            raise ValueError(f"Parameter '{name}' = {value.tolist()} is read only by the law entry {readers[name]}; "
+                             f"the table {laws} does not read it: pass laws=dict({readers[name].split(' ')[0]}) to "
+                             f"make_state, or leave '{name}' at its default {default_value(name)}")
