@@ -51,48 +51,71 @@ class Config:
         overlap of a resting contact, ~1e-11 m, is below float32's resolution of a coordinate
         of a few mm, 2.4e-10 m) with the contact laws and per-contact history in float32
         (`jaxdem.forces.law_dtype`); 'float64' and 'mixed' need `jaxdem.enable_float64()`.
-      laws: The law of every contact slot, `jaxdem.contact.laws.Laws` (or a mapping slot ->
-        entry name): normal, tangential, rolling (with its lever convention), rolling_wall,
-        capillary, capillary_wall. Default: the paper's laws, no capillary bridges.
+      laws: The law of every contact slot, `jaxdem.contact.laws.Laws` (the constructor also takes
+        a mapping slot -> entry name): normal, tangential, rolling (with its lever convention),
+        rolling_wall, capillary, capillary_wall. Default: the paper's laws, no capillary bridges.
 
-    Keyword conveniences (init-only, each building the table entry; `Laws.with_options`):
-      rolling (bool, the rolling slot on/off), rolling_law ("spring" or "constant"), capillary
-      (bool), capillary_law ("lsdyna" or "rabinovich"), capillary_on_contact (bool: bridges form
-      on contact and last until rupture), capillary_walls (bool: sphere-plane bridges). Each is
-      also a read-only property giving the table's value, so `dataclasses.replace(config,
-      rolling_law="constant")` changes that entry alone.
+    Keyword conveniences of the constructor (and so of `dataclasses.replace`), each building the
+    table's entry on top of `laws` (`Laws.with_options`; None keeps it): rolling (bool, the
+    rolling slot on/off), rolling_law ("spring" or "constant", the lever convention kept),
+    capillary (bool), capillary_law ("lsdyna" or "rabinovich"), capillary_on_contact (bool:
+    bridges form on contact and last until rupture), capillary_walls (bool: sphere-plane
+    bridges). The read-only properties of the same names give the table's value.
     """
 
     neighbors: _nb.NeighborSpec
-    rolling: dataclasses.InitVar[bool | None] = None
     rotation: bool = True
-    capillary: dataclasses.InitVar[bool | None] = None
     dtype: str = "float32"
-    capillary_law: dataclasses.InitVar[str | None] = None
-    capillary_on_contact: dataclasses.InitVar[bool | None] = None
-    capillary_walls: dataclasses.InitVar[bool | None] = None
-    rolling_law: dataclasses.InitVar[str | None] = None
     laws: Laws = Laws()
 
-    def __post_init__(self, rolling, capillary, capillary_law, capillary_on_contact, capillary_walls, rolling_law):
-        laws = as_laws(self.laws).with_options(
-            rolling=rolling, rolling_law=rolling_law, capillary=capillary, capillary_law=capillary_law,
-            capillary_on_contact=capillary_on_contact, capillary_walls=capillary_walls)
-        object.__setattr__(self, "laws", laws)
+    @property
+    def rolling(self) -> bool:
+        """The rolling slot is on (`Laws.rolling` not 'none')."""
+        return self.laws.rolling_on
+
+    @property
+    def capillary(self) -> bool:
+        """The capillary slot is on (`Laws.capillary` not 'none')."""
+        return self.laws.capillary_on
+
+    @property
+    def rolling_law(self) -> str:
+        """'spring' or 'constant' (`Laws.rolling_law`)."""
+        return self.laws.rolling_law
+
+    @property
+    def capillary_law(self) -> str:
+        """'lsdyna' or 'rabinovich' (`Laws.capillary_law`)."""
+        return self.laws.capillary_law
+
+    @property
+    def capillary_on_contact(self) -> bool:
+        """Bridges form only on contact (`laws.CapillaryLaw.on_contact`)."""
+        return self.laws.capillary_on_contact
+
+    @property
+    def capillary_walls(self) -> bool:
+        """Sphere-plane bridges to walls (`Laws.capillary_wall` 'sphere_plane')."""
+        return self.laws.capillary_walls
 
     def check_params(self, params) -> None:
         """Raise ValueError where `params` and the law table disagree (`contact.laws.check_params`)."""
         check_params(self.laws, params)
 
 
-# The keyword view of the table, read-only (the init-only keywords above share these names).
-Config.rolling = property(lambda self: self.laws.rolling_on, doc="The rolling slot is on (`Laws.rolling` not 'none').")
-Config.capillary = property(lambda self: self.laws.capillary_on, doc="The capillary slot is on.")
-Config.rolling_law = property(lambda self: self.laws.rolling_law, doc="'spring' or 'constant' (`Laws.rolling_law`).")
-Config.capillary_law = property(lambda self: self.laws.capillary_law, doc="'lsdyna' or 'rabinovich'.")
-Config.capillary_on_contact = property(lambda self: self.laws.capillary_on_contact,
-                                       doc="Bridges form only on contact (`laws.CapillaryLaw.on_contact`).")
-Config.capillary_walls = property(lambda self: self.laws.capillary_walls, doc="Sphere-plane bridges to walls.")
+_config_fields_init = Config.__init__
+
+
+def _config_init(self, neighbors, rolling=None, rotation=True, capillary=None, dtype="float32", capillary_law=None,
+                 capillary_on_contact=None, capillary_walls=None, rolling_law=None, laws=Laws()):
+    table = as_laws(laws).with_options(rolling=rolling, rolling_law=rolling_law, capillary=capillary,
+                                       capillary_law=capillary_law, capillary_on_contact=capillary_on_contact,
+                                       capillary_walls=capillary_walls)
+    _config_fields_init(self, neighbors, rotation, dtype, table)
+
+
+_config_init.__doc__ = Config.__doc__
+Config.__init__ = _config_init
 
 
 @jax.tree_util.register_dataclass

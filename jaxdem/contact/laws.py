@@ -7,7 +7,8 @@ table, maps each slot to a registered entry by name:
   slot            registry          entries (default first)
   normal          NORMAL            "linear"
   tangential      TANGENTIAL        "coulomb"
-  rolling         ROLLING           "spring", "constant", "spring_lever", "constant_lever", "none"
+  rolling         ROLLING           "spring", "constant", "spring_lever", "constant_lever",
+                                    "spring_particle_radius", "none"
   rolling_wall    ROLLING_WALL      "same", "own"
   capillary       CAPILLARY         "none", "lsdyna", "lsdyna_on_contact", "rabinovich",
                                     "rabinovich_on_contact"
@@ -31,7 +32,7 @@ from typing import Any, Callable, Mapping
 
 from . import capillary as _cap
 from .normal import linear_law
-from .rolling import constant_law, rolling_radius, spring_law
+from .rolling import constant_law, particle_rolling_radius, rolling_radius, spring_law
 from .tangential import coulomb_law
 
 __all__ = ["NormalLaw", "TangentialLaw", "RollingLaw", "WallRollingLaw", "CapillaryLaw", "WallCapillaryLaw",
@@ -66,8 +67,9 @@ class RollingLaw:
       lever: Lever convention of the cap Mr = mu_r R_roll FN: "fricr" (mu_r = fricr, Mr = fricr
         R_roll FN) or "fixed" (Mr = L FN with the length L = Params.rolling_lever [m], i.e.
         mu_r = L / R_roll: eq. (10) read literally, LS-DYNA's fricr as a length).
-      radius: R_roll [m] of a pair, (r1, r2) -> R_roll (`rolling.rolling_radius`, r1 r2 / (r1 + r2));
-        a wall contact uses the particle radius.
+      radius: R_roll [m] of a pair, (r1, r2) -> R_roll: `rolling.rolling_radius` (the reduced
+        radius r1 r2 / (r1 + r2), LIGGGHTS/LAMMPS) or `rolling.particle_rolling_radius` (min(r1, r2),
+        Yade's CohFrictPhys); a wall contact uses the particle radius.
       kind: The torque law's short name ("spring", "constant", "none"), the `rolling_law` keyword.
       fields: Params fields read (the grain-grain coefficient or lever, and the damping).
     """
@@ -133,6 +135,8 @@ ROLLING: dict[str, RollingLaw] = {
     "constant": RollingLaw(constant_law, "fricr", kind="constant", fields=("fricr",)),
     "spring_lever": RollingLaw(spring_law, "fixed", kind="spring", fields=_ROLL_FIELDS["fixed"]),
     "constant_lever": RollingLaw(constant_law, "fixed", kind="constant", fields=("rolling_lever",)),
+    "spring_particle_radius": RollingLaw(spring_law, "fricr", radius=particle_rolling_radius, kind="spring",
+                                         fields=_ROLL_FIELDS["fricr"]),
     "none": RollingLaw(None, "fricr", kind="none"),
 }
 ROLLING_WALL: dict[str, WallRollingLaw] = {"same": WallRollingLaw(False), "own": WallRollingLaw(True, ("fricr_wall",))}
@@ -163,7 +167,9 @@ class Laws:
       tangential: `TANGENTIAL` entry ("coulomb": spring, dashpot, static/dynamic Coulomb cap, eqs. 6, 9).
       rolling: `ROLLING` entry: "spring" (default; Ai et al. 2011 type C, Mr = fricr R_roll FN),
         "constant" (type A with a no-reversal limiter), "spring_lever" / "constant_lever" (the
-        same with a fixed lever, Mr = rolling_lever FN), "none" (slot off).
+        same with a fixed lever, Mr = rolling_lever FN), "spring_particle_radius" (type C with
+        R_roll = min(r1, r2), Yade's lever, instead of the reduced radius r1 r2 / (r1 + r2) of
+        LIGGGHTS), "none" (slot off).
       rolling_wall: `ROLLING_WALL` entry: "same" (default; grain-grain coefficient or lever with
         R_roll = r_p) or "own" (Mr = fricr_wall r_p FN).
       capillary: `CAPILLARY` entry: "none" (default), "lsdyna" (eq. 11 acting by distance, as
@@ -250,20 +256,31 @@ class Laws:
         lever = self.entry("rolling").lever
         on = self.rolling_on if rolling is None else bool(rolling)
         law = self.rolling_law if rolling_law is None else rolling_law
-        if law not in ("spring", "constant"):
+        if rolling_law is not None and law not in ("spring", "constant"):
             raise ValueError(f"Field 'rolling_law' = {law!r} must be one of ['spring', 'constant']")
         kind = law if on else "none"
-        rname = next(n for n, e in ROLLING.items() if e.kind == kind and (kind == "none" or e.lever == lever))
+        current = self.entry("rolling")
+        if kind == current.kind:
+            rname = self.rolling
+        else:
+            # The entry of that torque law with this entry's lever convention and R_roll, if any.
+            same = [n for n, e in ROLLING.items() if e.kind == kind and (kind == "none" or e.lever == lever)]
+            rname = next((n for n in same if ROLLING[n].radius is current.radius), same[0] if same else None)
+            if rname is None:
+                raise ValueError(f"Field 'rolling_law' = {law!r}: no ROLLING entry with the lever convention {lever!r}")
         cap_on = self.capillary_on if capillary is None else bool(capillary)
         cap_law = self.capillary_law if capillary_law is None else _cap.check_capillary_law(capillary_law)
         oc = self.capillary_on_contact if capillary_on_contact is None else bool(capillary_on_contact)
         walls = self.capillary_walls if capillary_walls is None else bool(capillary_walls)
         if not cap_on:
-            for name, val, default in (("capillary_law", cap_law, "lsdyna"), ("capillary_on_contact", oc, False),
-                                       ("capillary_walls", walls, False)):
-                if val != default:
+            # An option is refused only where it asks for more than this table has (switching the
+            # slot off drops the table's own options).
+            for name, val, default, have in (("capillary_law", cap_law, "lsdyna", self.capillary_law),
+                                             ("capillary_on_contact", oc, False, self.capillary_on_contact),
+                                             ("capillary_walls", walls, False, self.capillary_walls)):
+                if val != default and val != have:
                     raise ValueError(f"Field '{name}' = {val!r} needs capillary=True (the capillary slot is off)")
-            cname = "none"
+            cname, walls = "none", False
         else:
             cname = next(n for n, e in CAPILLARY.items() if e.force is not None and e.name == cap_law
                          and e.on_contact == oc)

@@ -22,13 +22,20 @@ import jax.numpy as jnp
 
 from .tangential import _e, _norm, rotate_to_tangent_plane
 
-__all__ = ["rolling_radius", "rolling_stiffness", "rolling_torque", "rolling_torque_constant", "spring_law",
+__all__ = ["rolling_radius", "particle_rolling_radius", "rolling_stiffness", "rolling_torque", "rolling_torque_constant", "spring_law",
            "constant_law"]
 
 
 def rolling_radius(r1, r2):
     """Rolling radius R_roll = r1 r2 / (r1 + r2) [m]; a wall (r2 = inf) gives r1."""
     return jnp.where(jnp.isinf(r2), r1, r1 * r2 / (r1 + jnp.where(jnp.isinf(r2), 1.0, r2)))
+
+
+def particle_rolling_radius(r1, r2):
+    """Rolling radius R_roll = min(r1, r2) [m], the particle radius of Yade's rolling lever
+    (CohFrictPhys: maxRollPl = min(eta_r r1, eta_r r2)); equal spheres give r, twice the reduced
+    radius of `rolling_radius`. A wall (r2 = inf) gives r1."""
+    return jnp.minimum(r1, r2)
 
 
 def rolling_stiffness(kn, fricr, r_roll):
