@@ -13,7 +13,7 @@ speeds of the same columns together), `grid` (baseline: grid search with the rea
 simulation budget).
 `--fix frics=1.5` holds other Params values fixed during every lift (here the wall's static limit;
 the columns are prepared at the defaults either way).
-Scale: `jaxdem.scenarios.slump.CALIBRATION_SCALE` (see calibration/README.md for what is scaled).
+Scale: `jaxdem.scenarios.slump_calibration.CALIBRATION_SCALE` (see calibration/README.md for what is scaled).
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ def _load():
     global BOUNDS, cal, slump
     import jaxdem
     from jaxdem import calibrate as cal_
-    from jaxdem.scenarios import slump as slump_
+    from jaxdem.scenarios import slump_calibration as slump_
 
     jaxdem.enable_float64()  # resting piles need float64
     cal, slump, BOUNDS = cal_, slump_, slump_.CALIBRATION_BOUNDS
@@ -184,7 +184,7 @@ def main(argv=None):
     ap.add_argument("--truth", default=None, help="synthetic truth, e.g. fricr=0.1,fricd=0.3 (default %s)" % TRUTH)
     ap.add_argument("--settle-ms", type=float, default=None,
                     help="simulated time after the tube has cleared the pile [ms] (default: "
-                         "jaxdem.scenarios.slump.CALIBRATION_SETTLE_S, 80 ms)")
+                         "jaxdem.scenarios.slump_calibration.CALIBRATION_SETTLE_S, 80 ms)")
     ap.add_argument("--tag", default="", help="suffix of the result files of every stage (summary{tag}.json, "
                     "synthetic_*{tag}.json, grid_baseline{tag}.json): keeps earlier runs")
     ap.add_argument("--lift-speeds", default=None,

@@ -17,11 +17,12 @@ _LAZY = {
     "run": "simulate", "rollout": "simulate", "step": "simulate", "resolve_params": "simulate",
     "default_time_step": "simulate", "critical_time_step": "simulate", "kinetic_energy": "simulate",
     "translational_kinetic_energy": "simulate",
-    "SimulationError": "simulate",
+    "SimulationError": "loop", "carry_history": "transfer", "Field": "experiment", "Run": "experiment",
+    "Phase": "experiment",
 }
 _SUBMODULES = {"contact", "params", "state", "walls", "neighbors", "forces", "integrate", "simulate",
                "packing", "io", "measure", "scenarios", "cli", "batch", "bench", "fem", "coupling",
-               "shpb_analysis", "calibrate"}
+               "shpb_analysis", "calibrate", "experiment", "loop", "transfer", "hopkinson", "checkpoint"}
 
 __all__ = sorted(_LAZY) + ["enable_float64", "__version__"]
 

@@ -13,7 +13,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .simulate import advance_batched, host_loop, rebuild_state
+from .loop import Stepper, run_chunks
+from .simulate import advance_batched, rebuild_state
 
 __all__ = ["stack", "member", "shard", "shard_count", "grow_batched", "harmonise", "run_batched"]
 
@@ -83,11 +84,11 @@ def harmonise(members, config, factor: float = 1.6, growth: float = 1.6):
 
 def run_batched(states, params, config, n_steps: int, *, chunk: int = 1000, on_chunk=None, progress: bool = True,
                 label: str = "batch", stop_when=None):
-    """Chunked batched run with overflow regrowth, output and progress (see `simulate.host_loop`).
+    """Chunked batched run with overflow regrowth, output and progress (`jaxdem.loop.run_chunks`).
 
     Returns (states, config, info).
     """
     n = int(np.prod(states.position.shape[:2]))
-    return host_loop(states, config, n_steps, chunk,
-                     advance_fn=lambda s, c, k: advance_batched(s, params, c, k), grow_fn=grow_batched,
-                     n_particles=n, on_chunk=on_chunk, progress=progress, label=label, stop_when=stop_when)
+    stepper = Stepper(advance=lambda s, c, k: advance_batched(s, params, c, k), grow=grow_batched, n_particles=n)
+    return run_chunks(states, config, n_steps, chunk, stepper, on_chunk=on_chunk, progress=progress, label=label,
+                      stop_when=stop_when)

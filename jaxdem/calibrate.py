@@ -35,9 +35,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import simulate
-from .state import Status
+from .loop import NeighbourOverflow
 
-__all__ = ["BoxTransform", "Overflow", "zero_tangent", "params_tangent", "jvp_run", "weighted_loss",
+__all__ = ["Prepared", "Ensemble", "FrozenDict", "BoxTransform", "Overflow", "zero_tangent", "params_tangent", "jvp_run", "weighted_loss",
            "crn_fd_jacobian", "jvp_jacobian", "calibrate", "grid_search", "write_json", "StackedModel",
            "parameter_covariance"]
 
@@ -83,7 +83,7 @@ class BoxTransform:
 
 
 # ------------------------------------------------------------------ forward mode through rollouts
-class Overflow(RuntimeError):
+class Overflow(NeighbourOverflow):
     """The neighbour list overflowed during a differentiated rollout (grow the capacity, re-run)."""
 
 
@@ -152,25 +152,45 @@ def jvp_run(state, params, config, n_steps: int, directions: Sequence[dict], obs
     Raises:
       Overflow if a chunk set the neighbour-overflow status bit (nothing is dropped silently).
     """
+    from .loop import Stepper, run_chunks
+
     chunk = chunk or n_steps
     fl, il, treedef, mask = _split(state)
     D = len(directions)
     tfl = [jnp.zeros((D,) + a.shape, a.dtype) for a in fl]
     tps = [params_tangent(params, d) for d in directions]
     tparams = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *tps)
-    out, done = [], 0
-    while done < n_steps:
-        k = min(chunk, n_steps - done)
-        fl, il, tfl, y, dy, status = _jvp_chunk(fl, il, tfl, params, tparams, config, treedef, mask, observe,
-                                               jnp.asarray(k, jnp.int32))
-        bits = int(status)
-        if bits & Status.NEIGHBOR_OVERFLOW:
-            raise Overflow(f"neighbour overflow in a differentiated rollout near step {done + k}")
-        if bits & Status.NONFINITE:
-            raise simulate.SimulationError(f"non-finite state near step {done + k}: {Status.describe(bits)}")
-        done += k
-        out.append((done, np.asarray(y), np.asarray(dy).T))
+    out = []
+
+    def advance(c, _config, k):
+        fl_, il_, tfl_, _, _, _, step, time = c
+        fl_, il_, tfl_, y, dy, status = _jvp_chunk(fl_, il_, tfl_, params, tparams, config, treedef, mask, observe, k)
+        return _JvpCarry(fl_, il_, tfl_, y, dy, status, step + int(k), time)
+
+    def record(c):
+        out.append((c.step, np.asarray(c.y), np.asarray(c.dy).T))
+
+    try:
+        run_chunks(_JvpCarry(fl, il, tfl, None, None, jnp.zeros((), jnp.int32), 0, jnp.zeros(())), config, n_steps,
+                   chunk, Stepper(advance=advance, n_particles=state.n), on_chunk=record, progress=False)
+    except NeighbourOverflow:
+        raise Overflow(f"neighbour overflow in a differentiated rollout near step {(out[-1][0] if out else 0) + chunk}") from None
     return out
+
+
+class _JvpCarry(tuple):
+    """The carry of a forward-mode rollout between chunks (primal leaves, tangents, outputs)."""
+
+    def __new__(cls, *a):
+        return super().__new__(cls, a)
+
+    fl = property(lambda s: s[0])
+    y = property(lambda s: s[3])
+    dy = property(lambda s: s[4])
+    status = property(lambda s: s[5])
+    step = property(lambda s: s[6])
+    time = property(lambda s: s[7])
+    active = None
 
 
 # ------------------------------------------------------------------ objective and gradients
@@ -440,3 +460,129 @@ def grid_search(model, target: dict, sigma: dict, bounds: dict, budget: int, *, 
         if progress:
             sys.stderr.write(f"[grid] {q + 1}/{len(grid)} {bt.as_dict(th)} loss {L:.3f} (best {best[0]:.3f})\n")
     return summary
+
+
+# ------------------------------------------------------------------ ensembles of prepared members
+class FrozenDict(dict):
+    """A hashable read-only dict (e.g. scenario values bound into a static `observe` function)."""
+
+    def __hash__(self):
+        return hash(tuple(sorted((k, v if not isinstance(v, list) else tuple(v)) for k, v in self.items())))
+
+    def __setitem__(self, *a):
+        raise TypeError("FrozenDict is read-only")
+
+
+@dataclasses.dataclass
+class Prepared:
+    """Members prepared once (common random numbers for every later parameter value), padded to
+    one particle count and one static `Config`, to be stepped `n_steps` with any `Params`.
+
+    Attributes:
+      states: Batched `State` (leading member axis). config: Shared static config.
+      params: Base `Params` (dt resolved) the members were prepared with.
+      n_steps: Steps of one evaluation [-].
+    """
+
+    states: Any
+    config: Any
+    params: Any
+    n_steps: int
+
+    def member(self, k: int):
+        return jax.tree_util.tree_map(lambda a: a[k], self.states)
+
+    @property
+    def n_members(self) -> int:
+        return int(self.states.position.shape[0])
+
+    def grow(self, factor: float = 1.5) -> None:
+        """Enlarge the shared capacities (after an overflow), histories carried."""
+        from .batch import grow_batched
+
+        self.states, self.config = grow_batched(self.states, self.config, factor)
+
+
+class Ensemble:
+    """A calibration model: theta -> per-member outputs after `prepared.n_steps` steps.
+
+    Args:
+      prepared: `Prepared` members (or a subclass). observe: jax function State -> (K,) outputs,
+        hashable (a module-level function or a `functools.partial` with hashable arguments).
+      names: The calibrated `Params` fields. fixed: Other `Params` values of every evaluation.
+      hard: Optional host function State -> dict of non-differentiable measures, kept for the
+        last evaluation in `last_hard`.
+
+    Counts every member run in `simulations`. A member whose run overflows the shared capacity
+    is re-run from its start after the capacity has grown.
+    """
+
+    def __init__(self, prepared: Prepared, observe: Callable, names=("fricr", "fricd"), fixed: dict | None = None,
+                 hard: Callable | None = None, progress: bool = False):
+        self.prepared = prepared
+        self.observe = observe
+        self.names = tuple(names)
+        self.fixed = dict(fixed or {})
+        self.hard = hard
+        self.progress = progress
+        self.simulations = 0
+        self.last_hard, self.last_states = [], []
+
+    @property
+    def n_members(self) -> int:
+        return self.prepared.n_members
+
+    def params_for(self, theta):
+        vals = {k: float(v) for k, v in zip(self.names, np.asarray(theta, float))}
+        return self.prepared.params.replace(**{**self.fixed, **vals})
+
+    def run_member(self, theta, k: int, chunk: int | None = None, on_chunk=None):
+        """Member k stepped with the parameters `theta` (primal); overflow regrows and re-runs."""
+        from .loop import Stepper, retry_on_overflow, run_chunks
+        from .simulate import advance
+
+        def once():
+            p, cfg = self.params_for(theta), self.prepared.config
+            n = self.prepared.n_steps
+            s, _, _ = run_chunks(self.prepared.member(k), cfg, n, chunk or max(n, 1),
+                                 Stepper(advance=lambda s_, c, kk: advance(s_, p, c, kk), n_particles=0),
+                                 on_chunk=on_chunk, progress=False)
+            return s
+
+        return retry_on_overflow(once, lambda: self.prepared.grow(1.5))
+
+    def evaluate(self, theta, chunk: int | None = None) -> np.ndarray:
+        """Per-member outputs (M, K) at the end. With `chunk`, `last_horizon_outputs` (M, chunks,
+        K) keeps the outputs after every chunk."""
+        ys, self.last_hard, self.last_states, horizons = [], [], [], []
+        for k in range(self.n_members):
+            hz = []
+            s = self.run_member(theta, k, chunk, on_chunk=(lambda s_: hz.append(np.asarray(self.observe(s_))))
+                                if chunk else None)
+            horizons.append(hz[-(-self.prepared.n_steps // chunk):] if chunk else None)
+            self.simulations += 1
+            ys.append(np.asarray(self.observe(s)))
+            if self.hard is not None:
+                self.last_hard.append(self.hard(s))
+            self.last_states.append(s)
+        if chunk:
+            self.last_horizon_outputs = np.asarray(horizons)
+        return np.stack(ys)
+
+    def evaluate_jvp(self, theta, chunk: int | None = None, members=None):
+        """Per-member outputs (M, K) and forward-mode derivatives (M, K, P) at the end. With
+        `chunk`, `last_horizons` keeps [(steps, y, dy)] of every member after each chunk."""
+        from .loop import retry_on_overflow
+
+        ys, dys, self.last_horizons = [], [], []
+        dirs = [{k: 1.0} for k in self.names]
+        for k in (range(self.n_members) if members is None else members):
+            hist = retry_on_overflow(lambda: jvp_run(self.prepared.member(k), self.params_for(theta),
+                                                     self.prepared.config, self.prepared.n_steps, dirs, self.observe,
+                                                     chunk=chunk),
+                                     lambda: self.prepared.grow(1.5))
+            self.simulations += 1
+            self.last_horizons.append(hist)
+            ys.append(hist[-1][1])
+            dys.append(hist[-1][2])
+        return np.stack(ys), np.stack(dys)

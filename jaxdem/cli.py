@@ -6,10 +6,9 @@ import argparse
 import json
 import sys
 
+from . import scenarios as _scenarios
+from .experiment import parse_sets
 from .params import PARAM_UNITS, _DEFAULTS
-
-_SCENARIO_MODULES = {"column": "jaxdem.scenarios.column", "drop": "jaxdem.scenarios.drop",
-                     "slump": "jaxdem.scenarios.slump", "shpb": "jaxdem.scenarios.shpb"}
 
 
 def _param_help() -> str:
@@ -17,37 +16,17 @@ def _param_help() -> str:
     for k, (unit, desc) in PARAM_UNITS.items():
         lines.append(f"  {k:<16} [{unit}] {desc} (default {_DEFAULTS[k]})")
     lines.append("  contact_angle_deg [deg] contact angle in degrees (sets contact_angle)")
-    import importlib
-
-    for name, modname in _SCENARIO_MODULES.items():
-        mod = importlib.import_module(modname)
+    for name in _scenarios.available():
+        mod = _scenarios.load(name)
         lines.append(f"scenario '{name}' parameters (--set NAME=VALUE; small / full defaults):")
-        for k, p in mod.PARAMETERS.items():
+        for k, p in mod.FIELDS.items():
             lines.append(f"  {k:<18} [{p.unit}] {p.help} (small {p.small}, full {p.full})")
     return "\n".join(lines)
 
 
-def _parse_sets(items) -> dict:
-    out = {}
-    for it in items or []:
-        if "=" not in it:
-            raise ValueError(f"--set expects NAME=VALUE, got {it!r}")
-        k, v = it.split("=", 1)
-        k = k.strip()
-        try:
-            v = float(v) if v.strip().lower() not in ("true", "false") and not v.strip().isidentifier() else v.strip()
-        except ValueError:
-            v = v.strip()
-        if isinstance(v, float) and v.is_integer() and "." not in it.split("=", 1)[1] and "e" not in it.split("=", 1)[1].lower():
-            v = int(v)
-        out[k] = v
-    return out
-
-
-#: Precision of `jaxdem run` by scenario: the quasi-static ones need float64 positions (a resting
-#: contact's overlap is below float32's resolution of a coordinate), the mixed mode gives them that
-#: at float32 law cost; the impacts stay in float32.
-DEFAULT_PRECISION = {"column": "mixed", "slump": "mixed", "drop": "float32", "shpb": "float32"}
+def default_precision(scenario: str) -> str:
+    """Precision of `jaxdem run SCENARIO`: the scenario module's `PRECISION`."""
+    return _scenarios.load(scenario).PRECISION
 
 
 def _precision(parser, default: str) -> None:
@@ -65,7 +44,7 @@ def _resolve_precision(args) -> str:
     if chosen:
         return chosen
     if args.command == "run":
-        return DEFAULT_PRECISION[args.scenario]
+        return default_precision(args.scenario)
     return {"bench": "mixed"}.get(args.command, "float32")
 
 
@@ -76,7 +55,7 @@ def main(argv=None) -> int:
     sub = ap.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run one scenario and write the output contract",
                        formatter_class=argparse.RawDescriptionHelpFormatter, epilog=epilog)
-    r.add_argument("scenario", choices=sorted(_SCENARIO_MODULES), help="which experiment")
+    r.add_argument("scenario", choices=_scenarios.available(), help="which experiment")
     r.add_argument("--scale", choices=["small", "full"], default="small",
                    help="small: minutes on 2 CPU cores; full: the paper's size")
     r.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a parameter (repeatable)")
@@ -84,7 +63,7 @@ def main(argv=None) -> int:
     r.add_argument("--out", required=True, help="output folder")
     _precision(r, "column and slump: mixed; drop and shpb: float32")
     r.add_argument("--quiet", action="store_true", help="no progress output")
-    r.add_argument("--resume", action="store_true", help="drop and slump: continue the run in --out from "
+    r.add_argument("--resume", action="store_true", help="column, drop and slump: continue the run in --out from "
                    "its checkpoint (same --set values; a larger max_time extends it; the slump also "
                    "resumes a filling that was interrupted before the lift)")
     sw = sub.add_parser("sweep", help="batched sweep of a scenario (one compilation for all cases)",
@@ -130,17 +109,14 @@ def main(argv=None) -> int:
             from . import enable_float64
             enable_float64()
         if args.command == "run":
-            import importlib
-
-            mod = importlib.import_module(_SCENARIO_MODULES[args.scenario])
-            fn = getattr(mod, f"run_{args.scenario}")
+            fn = vars(_scenarios.load(args.scenario))[f"run_{args.scenario}"]
             extra = {}
             if args.resume:
-                if args.scenario not in ("drop", "slump"):
-                    raise ValueError(f"--resume is available for the drop and slump tests only, not {args.scenario!r}")
+                if args.scenario == "shpb":
+                    raise ValueError("--resume is available for the column, drop and slump tests, not 'shpb'")
                 extra["resume"] = True
             summary = fn(args.out, scale=args.scale, seed=args.seed, dtype=dtype, progress=not args.quiet,
-                         **extra, **_parse_sets(args.set))
+                         **extra, **parse_sets(args.set))
             # Scalars only: a profile or a window (lists, dicts) is in summary.json, not on the terminal.
             keys = [k for k in summary if (k.endswith(("_mm", "_deg", "_MPa", "_s", "_per_s", "_J"))
                                            or k in ("particle_count", "packing_fraction", "coordination_number",
@@ -165,13 +141,13 @@ def main(argv=None) -> int:
                     cases.append(tuple(float(v) for v in parts))
             rows = drop.sweep(args.out, floats(args.saturation, "saturation"), floats(args.contact_angle_deg, "contact-angle-deg"),
                               floats(args.height_cm, "height-cm"), scale=args.scale, seed=args.seed, dtype=dtype,
-                              progress=not args.quiet, cases=cases, resume=args.resume, **_parse_sets(args.set))
+                              progress=not args.quiet, cases=cases, resume=args.resume, **parse_sets(args.set))
             for r in rows:
                 print(json.dumps(r))
             print(f"table in {args.out}/table.csv and table.json")
         elif args.command == "calibrate":
             from . import enable_float64
-            from .scenarios import slump
+            from .scenarios import slump_calibration
 
             enable_float64()  # resting piles need float64 (README, Precision)
             init = {}
@@ -188,9 +164,9 @@ def main(argv=None) -> int:
             seeds = tuple(int(v) for v in args.seeds.split(",") if v.strip())
             if not seeds:
                 raise ValueError("--seeds needs at least one seed")
-            summary = slump.calibrate_slump(args.out, init={"fricr": 0.1, "fricd": 0.3, **init}, seeds=seeds,
+            summary = slump_calibration.calibrate_slump(args.out, init={"fricr": 0.1, "fricd": 0.3, **init}, seeds=seeds,
                                             max_iter=args.max_iter, scale=args.scale, progress=not args.quiet,
-                                            **_parse_sets(args.set))
+                                            **parse_sets(args.set))
             print(json.dumps({k: summary.get(k) for k in ("target", "initial", "fitted", "achieved", "gradient_method",
                                                           "simulations")}, indent=1, default=str))
             print(f"summary in {args.out}/summary.json")

@@ -1,6 +1,6 @@
 """Measurements on particle positions (pure numpy functions, testable on synthetic piles).
 
-Spec PHYSICS section 9: pile height at the centre, the radial surface profile (highest particle
+docs/physics.md §9: pile height at the centre, the radial surface profile (highest particle
 top per radial bin, all azimuths) and the angle of repose as a flank fit of that profile.
 """
 
@@ -77,7 +77,7 @@ def angle_of_repose(centres, heights, lo: float = 0.2, hi: float = 0.8, min_heig
     """Flank slope of a radial profile [deg] and the window used.
 
     The flank is the part of the profile between `lo` and `hi` times the top height (excluding
-    the flat top and the toe, spec PHYSICS 9) and at least `min_height` [m] high; a least-squares
+    the flat top and the toe, docs/physics.md §9) and at least `min_height` [m] high; a least-squares
     line through those bins gives the slope. `min_height` of about a grain diameter drops the
     monolayer apron a spread pile leaves (one grain thick, so no slope: on a low pile 0.2 of the
     top is below one grain and that apron would flatten the fit). Returns (angle [deg],
@@ -105,7 +105,7 @@ def equal_volume_cone_angle(height, volume):
     tan(a) = sqrt(pi H^3 / (3 V)), from V = pi H^3 / (3 tan^2 a). Array-friendly.
 
     A slump pile is a mass balance: with the tube's fill volume (bulk) and a conical shape, H
-    fixes the angle, so (H, angle) then carry one number, not two. Spec PHYSICS 9: the paper's
+    fixes the angle, so (H, angle) then carry one number, not two. docs/physics.md §9: the paper's
     7.0 mm over the 14 x 8 mm tube's 1231.5 mm3 is a 28.4 deg cone, not 21.3 deg.
     """
     h = np.asarray(height, float)
@@ -122,7 +122,7 @@ def footprint_radius(position, radius, active=None, fraction: float = 0.99) -> f
 
     The base of a pile without the few grains that bounce far (a fraction below 1). With the
     pile height H it gives the base angle atan(H / R), the angle a photograph gives when the angle
-    of repose is read from the pile's height and its base (spec PHYSICS 9 reads a flank instead).
+    of repose is read from the pile's height and its base (docs/physics.md §9 reads a flank instead).
     """
     if not 0.0 < fraction <= 1.0:
         raise ValueError(f"footprint_radius: 'fraction' = {fraction} [-] must be in (0, 1]")
@@ -282,3 +282,76 @@ def soft_angle_of_repose(centres, heights, mass, lo: float = 0.2, hi: float = 0.
     hm = jnp.sum(w * h) / wsum
     slope = jnp.sum(w * (c - cm) * (h - hm)) / jnp.sum(w * (c - cm) ** 2)
     return jnp.degrees(jnp.arctan(-slope))
+
+
+def soft_pile_height(position, radius, active, centre_radius: float, temperature: float, edge_softness: float):
+    """Differentiable pile height [m] (jax): a softmax-weighted mean of the grain tops in a soft
+    central disc, weights m_i exp(top_i / T) with m_i = sigmoid((centre_radius - rho_i) / edge).
+
+    With T about a grain radius it averages the few highest central tops, like `pile_height`
+    (mean of the top 5). Inactive grains get no weight. Args: positions [m] (N, 3), radii [m]
+    (N,), active (N,), `centre_radius` [m], `temperature` [m], `edge_softness` [m]."""
+    import jax
+    import jax.numpy as jnp
+
+    x = jnp.asarray(position)
+    rho = jnp.sqrt(x[:, 0] ** 2 + x[:, 1] ** 2 + 1e-30)
+    top = x[:, 2] + jnp.asarray(radius)
+    logm = jax.nn.log_sigmoid((centre_radius - rho) / edge_softness) + jnp.where(active, 0.0, -1e4)
+    w = jax.nn.softmax(logm + top / temperature)
+    return jnp.sum(w * top)
+
+
+def monolayer_height(radius) -> float:
+    """Lowest surface height [m] that is more than one grain thick: 1.25 x the largest grain
+    diameter (a monolayer's tops lie at most one diameter up; a quarter grain of margin). Used as
+    `angle_of_repose(min_height=...)` to fit the flank above a spread pile's apron."""
+    return 1.25 * 2.0 * float(np.max(np.asarray(radius)))
+
+
+def pile_shape(position, radius, active, height: float, fill_volume: float) -> dict:
+    """Shape measures of a pile beside its flank angle: the radius holding 99 % of the grain
+    volume (`footprint_radius`) [mm], the angle atan(H / R_base) [deg], and the exponent n of the
+    profile H (1 - r/R)^n holding `fill_volume` [m^3] (`profile_exponent`; 1: a cone, > 1: concave).
+    `height` [m]: the pile height H."""
+    R_foot = footprint_radius(position, radius, active, fraction=0.99)
+    return {"footprint_radius_mm": R_foot * 1e3,
+            "base_angle_deg": math.degrees(math.atan2(height, R_foot)) if R_foot > 0 else float("nan"),
+            "profile_exponent": float(profile_exponent(height, R_foot, fill_volume))}
+
+
+def splash(position, radius, active) -> dict:
+    """A drop test's pile and splash: height at the centre [mm] (top of the 1 mm disc; also the
+    contiguous height, which excludes material in flight above a gap), the grain-volume fraction
+    by radial band [mm], the grains beyond 10/20/40 mm and the lost grains."""
+    x, r, act = np.asarray(position, float), np.asarray(radius, float), np.asarray(active, bool)
+    rho = np.hypot(x[:, 0], x[:, 1])
+    mass = r**3
+    edges_mm = np.array([0, 5, 10, 20, 30, 40, 60, 1e9])
+    frac = []
+    for lo, hi in zip(edges_mm[:-1], edges_mm[1:]):
+        sel = act & (rho * 1e3 >= lo) & (rho * 1e3 < hi)
+        frac.append(float(mass[sel].sum() / mass.sum()))
+    return {
+        "pile_height_mm": pile_height(x, r, act, centre_radius=1.0e-3) * 1e3,
+        "pile_height_contiguous_mm": contiguous_height(x, r, act, centre_radius=1.0e-3) * 1e3,
+        "ejecta_mass_fraction_by_radius_mm": {f"{int(lo)}-{'inf' if hi > 1e8 else int(hi)}": f for lo, hi, f in
+                                              zip(edges_mm[:-1], edges_mm[1:], frac)},
+        "grains_beyond_10mm": int(np.sum(act & (rho > 0.01))),
+        "grains_beyond_20mm": int(np.sum(act & (rho > 0.02))),
+        "grains_beyond_40mm": int(np.sum(act & (rho > 0.04))),
+        "lost_particles": int(np.sum(~act)),
+    }
+
+
+def capillary_binding(state, params, impact_speed: float) -> dict:
+    """Grain-grain capillary binding of a packing [J] (`capillary_binding_energy` with the bridges
+    of `params`) and its ratio to the grains' kinetic energy at `impact_speed` [m/s]."""
+    from .contact.mixing import sphere_mass
+
+    act = np.asarray(state.active, bool)
+    r = np.asarray(state.radius, float)
+    e = capillary_binding_energy(state.position, r, state.pairs.i, state.pairs.j, surface_tension=params.surface_tension,
+                                 contact_angle=params.contact_angle, vol=params.VOL, active=act)
+    ke = 0.5 * float(np.sum(np.asarray(sphere_mass(r[act], params.density), float))) * impact_speed**2
+    return {"capillary_binding_energy_J": e, "capillary_binding_over_impact_kinetic_energy": e / ke}

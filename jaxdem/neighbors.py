@@ -17,7 +17,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["PairList", "NeighborSpec", "allocate", "maybe_rebuild", "rebuild", "remap_history", "brute_force_pairs"]
+__all__ = ["PairList", "NeighborSpec", "allocate", "maybe_rebuild", "rebuild", "remap_history", "remap_wall_history",
+           "remap_by_key", "pair_key", "wall_key", "brute_force_pairs"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -213,7 +214,7 @@ def _compact_idx(idx, position, radius, active, spec: NeighborSpec, capacity: in
     valid = valid & (jnp.sum(d * d, axis=-1) < reach * reach) & active[ii] & active[jj]
     lo = jnp.minimum(ii, jj)
     hi = jnp.maximum(ii, jj)
-    key = _pair_key(lo, hi, N)
+    key = pair_key(lo, hi, N)
     big = jnp.iinfo(key.dtype).max
     key = jnp.where(valid, key, big)
     count = jnp.sum(valid)
@@ -367,12 +368,13 @@ def _compact_walls(position, radius, active, walls, spec: NeighborSpec, capacity
     return out_p, out_w, jnp.sum(mask).astype(jnp.int32), grid_overflow
 
 
-def _wall_key(p, w, W):
+def wall_key(p, w, W):
+    """Unique sortable key of the particle-wall entry (p, w): p * max(W, 1) + w."""
     dt = jnp.int64 if jax.config.jax_enable_x64 else jnp.int32
     return p.astype(dt) * max(W, 1) + w.astype(dt)
 
 
-def _pair_key(i, j, N):
+def pair_key(i, j, N):
     """Unique sortable key of the pair (i, j): i * (N + 1) + j (padding N sorts last)."""
     if jax.config.jax_enable_x64:
         return i.astype(jnp.int64) * (N + 1) + j.astype(jnp.int64)
@@ -474,7 +476,7 @@ def remap_history(old: PairList, new: PairList, history: dict, n_particles: int)
 
 @functools.partial(jax.jit, static_argnames=("N",))
 def _remap_pairs(oi, oj, ni, nj, history, N: int):
-    return remap_by_key(_pair_key(oi, oj, N), _pair_key(ni, nj, N), ni < N, history)
+    return remap_by_key(pair_key(oi, oj, N), pair_key(ni, nj, N), ni < N, history)
 
 
 def remap_wall_history(old: PairList, new: PairList, history: dict, n_particles: int, n_walls: int) -> dict:
@@ -484,7 +486,7 @@ def remap_wall_history(old: PairList, new: PairList, history: dict, n_particles:
 
 @functools.partial(jax.jit, static_argnames=("N", "W"))
 def _remap_walls(op, ow, np_, nw, history, N: int, W: int):
-    return remap_by_key(_wall_key(op, ow, W), _wall_key(np_, nw, W), np_ < N, history)
+    return remap_by_key(wall_key(op, ow, W), wall_key(np_, nw, W), np_ < N, history)
 
 
 def needs_rebuild(pairs: PairList, position, spec: NeighborSpec, walls=None):

@@ -1,6 +1,6 @@
 """Split Hopkinson pressure bar (SHPB) signal analysis (host-side numpy, pure functions).
 
-Spec PHYSICS section 8; paper section 4.3 (Flores-Johnson et al. 2016, after Kabir et al. 2010).
+docs/physics.md §8; paper section 4.3 (Flores-Johnson et al. 2016, after Kabir et al. 2010).
 Standard one-dimensional bar-wave analysis: Gray 2000, "Classic split-Hopkinson pressure bar
 testing" (ASM Handbook 8); Chen & Song 2011, "Split Hopkinson (Kolsky) bar", ch. 1-2.
 
@@ -20,7 +20,7 @@ import sys
 
 import numpy as np
 
-__all__ = ["trapezoid_pulse", "bar_wave_speed", "separate_waves", "analyse", "stress_strain_curves",
+__all__ = ["trapezoid_pulse", "bar_wave_speed", "separate_waves", "analyse", "analyse_record", "stress_strain_curves",
            "equilibrium_ratio", "stress_from_force", "peak", "stress_strain_png", "gauge_png"]
 
 # Paper section 4.3: trapezoidal incident stress pulse.
@@ -184,7 +184,7 @@ def _cumtrapz(y: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 
 def equilibrium_ratio(force_front, force_back, rel_tol: float = 1e-3):
-    """Force-balance indicator [-]: R = 2 (F_front - F_back) / (F_front + F_back) (PHYSICS 8).
+    """Force-balance indicator [-]: R = 2 (F_front - F_back) / (F_front + F_back) (docs/physics.md §8).
 
     `force_front`, `force_back` [N] (same shape) are the compressive axial forces on the
     specimen's front (incident) and back (transmitted) faces, e.g. read directly from the
@@ -320,3 +320,39 @@ def gauge_png(path: str, t, signals: dict, title: str = "") -> str:
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def analyse_record(t, signals: dict, *, c0: float, bar_youngs_modulus: float, bar_density: float,
+                   incident_bar_length: float, incident_gauge_distance: float, transmitted_gauge_distance: float,
+                   pulse_duration: float, specimen_length: float, specimen_radius: float) -> dict:
+    """The whole analysis of one recorded test: waves separated at the gauges, the 1-, 2- and
+    3-wave curves (`analyse`) and the direct one (bar-face forces and displacements), their
+    peaks, and the mean |equilibrium ratio| while loaded (the faces' mean stress above 20 % of
+    its peak).
+
+    Args:
+      t: Times [s], shape (n,). signals: gauge_incident, gauge_transmitted [-] (compression
+        positive), force_front_N, force_back_N [N], u_front_m, u_back_m [m], each shape (n,).
+      c0: Bar wave speed [m/s]. bar_youngs_modulus [Pa], bar_density [kg/m^3] of the bars.
+      incident_bar_length, incident_gauge_distance, transmitted_gauge_distance,
+      specimen_length, specimen_radius: [m] (bars and specimen of one diameter).
+      pulse_duration: Incident pulse length [s].
+    Returns {"curves": {name: (strain, stress [Pa])}, "peaks": {name: (stress [Pa], strain)},
+      "equilibrium_mean_abs_loading": [-], "analysis": the `analyse` result}.
+    """
+    sep = separate_waves(t, signals["gauge_incident"], signals["gauge_transmitted"], c0=c0,
+                         incident_gauge_distance=incident_gauge_distance,
+                         transmitted_gauge_distance=transmitted_gauge_distance, pulse_duration=pulse_duration,
+                         incident_arrival=(incident_bar_length - incident_gauge_distance) / c0)
+    area = math.pi * specimen_radius * specimen_radius
+    res = analyse(sep["t"], sep["eps_I"], sep["eps_R"], sep["eps_T"], bar_youngs_modulus=bar_youngs_modulus,
+                  bar_density=bar_density, bar_area=area, specimen_length=specimen_length, specimen_area=area)
+    curves = stress_strain_curves(res)
+    front, back = signals["force_front_N"] / area, signals["force_back_N"] / area
+    curves["direct (mean of faces)"] = ((signals["u_front_m"] - signals["u_back_m"]) / specimen_length,
+                                        0.5 * (front + back))
+    peaks = {k: peak(s_, e_) for k, (e_, s_) in curves.items()}
+    loading = (front + back) > 0.2 * max(1.0, float(np.nanmax(front + back)))
+    eq = equilibrium_ratio(signals["force_front_N"], signals["force_back_N"])
+    eq_mean = float(np.nanmean(np.abs(eq[loading]))) if loading.any() else float("nan")
+    return {"curves": curves, "peaks": peaks, "equilibrium_mean_abs_loading": eq_mean, "analysis": res}

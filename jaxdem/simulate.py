@@ -1,9 +1,7 @@
-"""Time stepping: default and critical time steps, one step, chunked `lax.scan` rollouts, host loop.
+"""Time stepping: default and critical time steps, one step, jitted rollouts, and `run`.
 
-The host loop runs `chunk` steps inside one jitted `lax.scan`, then checks the status bits: on a
-neighbour overflow it re-runs the chunk from its start with a larger capacity (contacts are never
-dropped silently); on a non-finite state it stops with `SimulationError` after the output so far
-is on disk. Output is written and progress printed after every chunk.
+`run` steps a state through `jaxdem.loop.run_chunks`, the host loop every kind of run shares
+(overflow regrow, non-finite stop, output and progress after each chunk).
 """
 
 from __future__ import annotations
@@ -11,8 +9,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-import sys
-import time as _time
 from typing import Callable
 
 import jax
@@ -22,17 +18,14 @@ import numpy as np
 from . import neighbors as _nb
 from .forces import compute_forces, particle_mass_inertia
 from .integrate import leapfrog
+from .loop import SimulationError, Stepper, run_chunks
 from .params import Params, validate_params
 from .state import Config, State, Status
 from .walls import advance_walls
 
 __all__ = ["SimulationError", "default_time_step", "critical_time_step", "resolve_params", "step", "rollout",
            "advance", "run", "kinetic_energy", "grow_capacity",
-           "batched_step", "advance_batched", "dynamics_step", "integrate_particles", "rebuild_state", "host_loop"]
-
-
-class SimulationError(RuntimeError):
-    """A run stopped because its state became invalid (status bits say why)."""
+           "batched_step", "advance_batched", "dynamics_step", "integrate_particles", "rebuild_state"]
 
 
 def _contact_scales(radius, params: Params):
@@ -61,13 +54,13 @@ def default_time_step(radius, params: Params) -> float:
 
     m is the lighter particle's mass and Kn the stiffness of eq. (4), minimised over the
     particle pairs present. jaxdem's default TSSFAC = 0.1 gives 0.14 sqrt(m*/Kn); LS-DYNA's 0.9
-    exceeds the damped stability limit at NDAMP = 0.7 and is refused (spec PHYSICS 5).
+    exceeds the damped stability limit at NDAMP = 0.7 and is refused (docs/physics.md §5).
     """
     return float(params.TSSFAC) * math.sqrt(_contact_scales(radius, params)[1])
 
 
 def critical_time_step(radius, params: Params) -> float:
-    """Damped stability limit of one contact under central differences [s] (spec PHYSICS 5).
+    """Damped stability limit of one contact under central differences [s] (docs/physics.md §5).
 
     dt_crit = (2/omega)(sqrt(1 + zeta^2) - zeta), omega = sqrt(Kn/m*), zeta = NDAMP, for the
     stiffest contact (1.041 sqrt(m*/Kn) at zeta = 0.7, i.e. 0.736 sqrt(m/Kn) for an equal pair);
@@ -91,7 +84,7 @@ def resolve_params(params: Params, radius) -> Params:
     if dt > crit:
         raise ValueError(
             f"Parameter 'dt' = {dt:.4g} [s] exceeds the damped stability limit {crit:.4g} s of the stiffest "
-            f"contact (spec PHYSICS 5; default would be {default_time_step(radius, params):.4g} s with TSSFAC)")
+            f"contact (docs/physics.md §5; default would be {default_time_step(radius, params):.4g} s with TSSFAC)")
     return params.replace(dt=dt)
 
 
@@ -220,32 +213,13 @@ def advance(state: State, params: Params, config: Config, n_steps) -> State:
 
 def grow_capacity(state: State, config: Config, factor: float = 1.6) -> tuple[State, Config]:
     """Re-allocate the pair list with a larger capacity, carrying the history over (host)."""
+    from .transfer import carry_history
+
     spec = _nb.grown(config.neighbors, factor)
     new_pairs, spec = _nb.allocate(state.position, state.radius, state.active, spec, walls=state.walls,
                                    capacity_factor=factor)
-    hist = _nb.remap_history(state.pairs, new_pairs, state.pair_history, state.n)
-    whist = _nb.remap_wall_history(state.pairs, new_pairs, state.wall_history, state.n, sum(state.walls.counts))
-    new_pairs = dataclasses.replace(new_pairs, overflow=jnp.asarray(False))
-    return (state.replace(pairs=new_pairs, pair_history=hist, wall_history=whist),
-            dataclasses.replace(config, neighbors=spec))
-
-
-class _Progress:
-    def __init__(self, total: int, n: int, enabled: bool, label: str):
-        self.total, self.n, self.enabled, self.label = total, n, enabled, label
-        self.t0 = _time.perf_counter()
-
-    def __call__(self, done: int, sim_time: float, extra: str = "") -> None:
-        if not self.enabled:
-            return
-        el = _time.perf_counter() - self.t0
-        rate = done * self.n / el if el > 0 else 0.0
-        eta = f"{(self.total - done) * el / done:.0f} s" if done else "after the first chunk"
-        sys.stderr.write(f"\r[{self.label}] step {done}/{self.total}  t = {sim_time * 1e3:.3f} ms  "
-                         f"{rate:.3g} particle-steps/s  ETA {eta} {extra}   ")
-        if done >= self.total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
+    new = carry_history(state, state.replace(pairs=dataclasses.replace(new_pairs, overflow=jnp.asarray(False))))
+    return new, dataclasses.replace(config, neighbors=spec)
 
 
 def run(state: State, params: Params, config: Config, n_steps: int, *, chunk: int = 1000,
@@ -270,56 +244,6 @@ def run(state: State, params: Params, config: Config, n_steps: int, *, chunk: in
     # Validates every field and refuses an unstable dt before anything is compiled.
     params = resolve_params(params, state.radius)
     check_range(state, params, config)
-    return host_loop(state, config, n_steps, chunk,
-                     advance_fn=lambda s, c, k: advance(s, params, c, k), grow_fn=grow_capacity,
-                     n_particles=state.n, on_chunk=on_chunk, progress=progress, label=label, stop_when=stop_when)
-
-
-def host_loop(state, config: Config, n_steps: int, chunk: int, *, advance_fn, grow_fn, n_particles: int,
-              on_chunk=None, progress: bool = True, label: str = "jaxdem", stop_when=None):
-    """The chunked host loop shared by single and batched runs.
-
-    `advance_fn(state, config, k)` runs k steps in jit; `grow_fn(state, config)` enlarges the
-    capacities. A chunk whose status has the overflow bit is re-run from its start after
-    growing (no contact is ever dropped); a non-finite state stops the run after `on_chunk` has
-    written it. `state` may carry a leading batch axis (status bits are OR-ed over it).
-    """
-    prog = _Progress(n_steps, n_particles, progress, label)
-    # A first line before the first chunk (compilation + a chunk can take minutes at full scale).
-    if n_steps > 0:
-        prog(0, float(np.max(np.asarray(state.time))))
-    done = 0
-    regrows = 0
-    t_start = _time.perf_counter()
-    t_compute = 0.0
-    while done < n_steps:
-        k = min(chunk, n_steps - done)
-        t0 = _time.perf_counter()
-        new = advance_fn(state, config, jnp.asarray(k, jnp.int32))
-        bits = int(np.bitwise_or.reduce(np.asarray(new.status).reshape(-1)))
-        t_compute += _time.perf_counter() - t0
-        if bits & Status.NEIGHBOR_OVERFLOW:
-            regrows += 1
-            if regrows > 8:
-                raise SimulationError("neighbour list keeps overflowing after 8 regrowths")
-            state, config = grow_fn(state, config)
-            continue
-        state = new
-        done += k
-        if on_chunk is not None:
-            on_chunk(state)
-        if bits & Status.NONFINITE:
-            raise SimulationError(f"state became non-finite near step {int(np.max(np.asarray(state.step)))} "
-                                  f"(t = {float(np.max(np.asarray(state.time))):.4g} s): {Status.describe(bits)}")
-        lost = int(np.asarray(state.active).size - int(jnp.sum(state.active)))
-        prog(done, float(np.max(np.asarray(state.time))), f"lost {lost}" if lost else "")
-        if stop_when is not None and stop_when(state):
-            prog.total = done
-            prog(done, float(np.max(np.asarray(state.time))))
-            break
-    wall = _time.perf_counter() - t_start
-    bits = int(np.bitwise_or.reduce(np.asarray(state.status).reshape(-1)))
-    info = {"wall_time_s": wall, "compute_time_s": t_compute, "steps": done, "regrows": regrows,
-            "particle_steps_per_s": done * n_particles / wall if wall > 0 else float("nan"),
-            "status": Status.describe(bits), "lost_particles": int(np.asarray(state.active).size - int(jnp.sum(state.active)))}
-    return state, config, info
+    stepper = Stepper(advance=lambda s, c, k: advance(s, params, c, k), grow=grow_capacity, n_particles=state.n)
+    return run_chunks(state, config, n_steps, chunk, stepper, on_chunk=on_chunk, progress=progress, label=label,
+                      stop_when=stop_when)

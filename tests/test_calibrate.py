@@ -21,14 +21,14 @@ TINY = dict(tube_diameter=3.0e-3, fill_height=2.0e-3, size_scale=2.0, youngs_mod
 @pytest.fixture(scope="module")
 def tiny():
     jaxdem.enable_float64()
-    from jaxdem.scenarios import slump
+    from jaxdem.scenarios import slump_calibration as slump
 
     prep = slump.prepare_columns(seeds=(0,), settle_s=0.004, **TINY)
     return prep
 
 
 def _observe_with_mean_height(state, sv):
-    from jaxdem.scenarios import slump
+    from jaxdem.scenarios import slump_calibration as slump
 
     zbar = jnp.sum(jnp.where(state.active, state.position[:, 2], 0.0)) / jnp.sum(state.active)
     vx = jnp.sum(jnp.where(state.active, jnp.abs(state.velocity[:, 2]), 0.0))
@@ -37,9 +37,7 @@ def _observe_with_mean_height(state, sv):
 
 @pytest.mark.parametrize("name,value", [("fricr", 0.2), ("fricd", 0.4)])
 def test_forward_derivative_of_lift_outputs_matches_central_fd(tiny, name, value):
-    from jaxdem.scenarios import slump
-
-    obs = functools.partial(_observe_with_mean_height, sv=slump._Frozen(tiny.sv))
+    obs = functools.partial(_observe_with_mean_height, sv=cal.FrozenDict(tiny.sv))
     p = tiny.params.replace(fricr=0.2, fricd=0.4)
     n = 900  # short horizon (5 ms): the tube has risen 1.5 mm, the grains are flowing out under it
     st = tiny.member(0)
@@ -181,7 +179,7 @@ def test_parameter_covariance_closed_forms():
 
 
 def test_no_recompilation_across_calibration_iterations(tiny, tmp_path):
-    from jaxdem.scenarios import slump
+    from jaxdem.scenarios import slump_calibration as slump
 
     model = slump.SlumpEnsemble(tiny)
     bounds = {"fricr": (0.005, 1.0), "fricd": (0.01, 1.5)}
@@ -200,8 +198,6 @@ def test_no_recompilation_across_calibration_iterations(tiny, tmp_path):
 
 
 def test_with_lift_relifts_the_same_columns_at_another_speed(tiny):
-    from jaxdem.scenarios import slump
-
     fast = tiny.with_lift(lift_speed=0.6, settle_s=0.002)
     assert fast.sv["lift_speed"] == 0.6 and tiny.sv["lift_speed"] == TINY["lift_speed"]
     rmax = float(np.max(np.asarray(tiny.states.radius)))
@@ -212,7 +208,7 @@ def test_with_lift_relifts_the_same_columns_at_another_speed(tiny):
     # The tube really moves at the new speed: its base rises v * n * dt over n steps.
     n = 20
     z0 = np.asarray(fast.member(0).walls.cyl_base)[:, 2]
-    s = slump.lift(fast, fast.params, 0, n_steps=n)
+    s = simulate.advance(fast.member(0), fast.params, fast.config, jnp.asarray(n, jnp.int32))
     np.testing.assert_allclose(np.asarray(s.walls.cyl_base)[:, 2] - z0, 0.6 * n * float(fast.params.dt), rtol=1e-9)
     with pytest.raises(ValueError, match="lift_speed"):
         tiny.with_lift(lift_speed=0.0)

@@ -78,7 +78,7 @@ def test_prep_physics_prepares_with_other_physics_than_the_impact(tmp_path):
 def test_bonding_in_the_ring_pulls_grains_into_contact(tmp_path):
     """`bond_time`: the plug first rests in its ring with its bridges on. The bridges pull grains
     into contact (coordination rises above the dry plug's) and the summary reports it. (Bonding
-    also ends once at rest, by the run's rest_ke_per_grain: host_loop's stop rule.)"""
+    also ends once at rest, by the run's rest_ke_per_grain.)"""
     rows = drop.sweep(str(tmp_path / "one"), cases=[(0.05, 40.0, 25.0)], progress=False, **{**TINY, "bond_time": 0.003})
     plug = json.load(open(tmp_path / "one" / "table.json"))["plug"]
     (b,) = plug["bonding"]
@@ -145,30 +145,10 @@ def test_resume_from_checkpoint_continues_the_same_run(tmp_path):
         drop.sweep(str(tmp_path / "nothing"), cases=cases, progress=False, resume=True, **TINY)
 
 
-def test_resume_reads_a_scenario_key_the_checkpoint_lacks_as_its_default():
-    """A checkpoint written before a scenario switch existed (here: `rolling_constant_torque`,
-    added later) resumes when the call leaves the switch at its default, and is refused, naming
-    the key, when the call changes it."""
-    sv = {k: getattr(p, "small") for k, p in drop.PARAMETERS.items() if k not in drop._RESUME_MAY_CHANGE}
-    meta = {"cases": [[0.1, 40.0, 25.0]], "scale": "small", "scenario": dict(sv)}
-    old = {"cases": [[0.1, 40.0, 25.0]], "scale": "small",
-           "scenario": {k: v for k, v in sv.items() if k != "rolling_constant_torque"}}
-    drop.check_resume_meta(json.loads(json.dumps(old)), json.loads(json.dumps(meta)))
-    changed = {**meta, "scenario": {**sv, "rolling_constant_torque": 1}}
-    with pytest.raises(ValueError, match="rolling_constant_torque"):
-        drop.check_resume_meta(json.loads(json.dumps(old)), json.loads(json.dumps(changed)))
-    # A key present in both but different is refused as before, and so is another case list.
-    with pytest.raises(ValueError, match="bond_time"):
-        drop.check_resume_meta({**old, "scenario": {**old["scenario"], "bond_time": 0.0}}, meta)
-    with pytest.raises(ValueError, match="cases"):
-        drop.check_resume_meta({**old, "cases": [[0.2, 40.0, 25.0]]}, meta)
-
-
 @pytest.mark.slow
 def test_run_drop_resumes(tmp_path):
-    """run_drop's trajectory lives at the top of its folder; resume puts it back into the case
-    folder and continues it: the same end as one uninterrupted run. (Slow set only to keep the
-    default suite under 15 min; about 30 s.)"""
+    """run_drop writes its trajectory at the top of its folder and a resume continues it there: the
+    same end as one uninterrupted run. (Slow set only to keep the default suite under 15 min.)"""
     from jaxdem.io import read_trajectory
     one = {**TINY, "saturation": 0.02, "drop_height_cm": 25.0}
     ref = drop.run_drop(str(tmp_path / "ref"), progress=False, **one)
@@ -189,7 +169,7 @@ def test_bad_sweep_inputs(tmp_path, kw, field):
         drop.sweep(str(tmp_path), progress=False, **{**TINY, "prep_time": 0.0}, **kw)
 
 
-@pytest.mark.parametrize("field", ["capillary_walls", "capillary_on_contact", "rolling_constant_torque"])
+@pytest.mark.parametrize("field", ["capillary_walls", "capillary_on_contact", "rolling_law"])
 def test_bad_law_switch_fails_before_preparation(tmp_path, field):
     with pytest.raises(ValueError, match=field):
         drop.sweep(str(tmp_path), cases=[(0.05, 40.0, 25.0)], progress=False, **{field: 2}, **TINY)
@@ -308,18 +288,4 @@ def test_batched_overflow_regrows_and_matches_single_run():
     assert info["regrows"] >= 1 and cfg2.neighbors.pair_capacity > 8
     np.testing.assert_allclose(np.asarray(out.position[1]), np.asarray(ref.position), atol=1e-9)
 
-
-def test_resume_reads_a_params_field_the_checkpoint_lacks_as_its_default():
-    """A checkpoint written before a Params field existed (here: `rolling_lever`) resumes when the
-    call leaves the field at its default (NaN: off), and is refused, naming it, when it sets it."""
-    from jaxdem.params import make_params
-
-    sv = {k: getattr(p, "small") for k, p in drop.PARAMETERS.items() if k not in drop._RESUME_MAY_CHANGE}
-    params = make_params().to_dict()
-    meta = {"scale": "small", "dtype": "float32", "scenario": dict(sv), "params": params}
-    old = {**meta, "params": {k: v for k, v in params.items() if k != "rolling_lever"}}
-    drop.check_resume_meta(json.loads(json.dumps(old)), json.loads(json.dumps(meta)))
-    changed = {**meta, "params": make_params(rolling_lever=1e-4).to_dict()}
-    with pytest.raises(ValueError, match="rolling_lever"):
-        drop.check_resume_meta(json.loads(json.dumps(old)), json.loads(json.dumps(changed)))
 

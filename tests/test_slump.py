@@ -57,13 +57,15 @@ def test_max_overlap_over_the_pair_list_equals_brute_force():
     i, j = i[ok], j[ok]
     brute = np.max(np.maximum(r[i] + r[j] - np.linalg.norm(x[i] - x[j], axis=1), 0) / np.minimum(r[i], r[j]))
     assert brute > 0.01
-    assert slump.max_overlap_ratio(state) == pytest.approx(brute, rel=1e-5)
+    from jaxdem import measure
+    got = measure.max_overlap_ratio(state.position, state.radius, state.pairs.i, state.pairs.j, state.active)
+    assert got == pytest.approx(brute, rel=1e-5)
 
 
 def test_levelling_keeps_pair_history_by_particle_identity():
     import jax.numpy as jnp
     from jaxdem.state import make_state
-    from jaxdem.walls import make_walls
+    from jaxdem.transfer import carry_history, subset_index
 
     rng = np.random.default_rng(0)
     g = np.arange(5) * 0.39e-3
@@ -76,8 +78,9 @@ def test_levelling_keeps_pair_history_by_particle_identity():
     tag = np.where(i < N, i * 1000.0 + j, 0.0).astype(np.float32)  # history value = identity of the pair
     state = state.replace(pair_history={**state.pair_history, "sliding": jnp.asarray(tag)})
     keep = rng.random(N) > 0.3
-    new, _ = slump.keep_subset(state, keep, make_walls(), kw, None)
-    new2old = np.flatnonzero(keep)
+    new2old = subset_index(keep)
+    new, _ = make_state(x[new2old], r[new2old], **kw)
+    new = carry_history(state, new, new2old)
     ni, nj = np.asarray(new.pairs.i), np.asarray(new.pairs.j)
     got = np.asarray(new.pair_history["sliding"])
     checked = 0
@@ -90,30 +93,34 @@ def test_levelling_keeps_pair_history_by_particle_identity():
 
 @pytest.mark.slow  # ~21 s of host-side allocation compiles; default-suite budget
 def test_rolling_law_switch_reaches_the_lift_config(monkeypatch):
-    """`rolling_constant_torque=1` selects the constant rolling torque for the whole slump run,
+    """`rolling_law=constant` selects the constant rolling torque for the whole slump run,
     through the levelling and the padding of the calibration columns; other values are refused
     before any grain is poured. The settling runs are stubbed out (this is about the static
     config, not the dynamics), and a 20 mm fill keeps every grain of the unsettled column. (The
-    default, "spring", is `Config`'s and is what every other slump test runs.)"""
-    with pytest.raises(ValueError, match="rolling_constant_torque"):
-        slump.build(n_particles=60, rolling_constant_torque=2, progress=False)
+    default, "spring", is what every other slump test runs.)"""
+    from jaxdem import loop
+
+    with pytest.raises(ValueError, match="rolling_law"):
+        slump.build(n_particles=60, rolling_law="bogus", progress=False)
     seen = []
 
-    def no_steps(state, params, config, n_steps, **kw):
+    def no_steps(state, config, n_steps, chunk, stepper, **kw):
         seen.append(config.rolling_law)
         return state, config, {}
 
-    monkeypatch.setattr(slump, "run", no_steps)
-    prep = slump.prepare_columns(seeds=(0,), n_particles=60, tube_diameter=3.0e-3, fill_height=20e-3,
-                                 rolling_constant_torque=1, dtype="float32")
+    monkeypatch.setattr(loop, "run_chunks", no_steps)
+    from jaxdem.scenarios import slump_calibration
+
+    prep = slump_calibration.prepare_columns(seeds=(0,), n_particles=60, tube_diameter=3.0e-3, fill_height=20e-3,
+                                 rolling_law="constant", dtype="float32")
     assert seen == ["constant"] * 2  # settle and relax
-    assert prep.config.rolling_law == "constant" and prep.sv["rolling_constant_torque"] == 1
+    assert prep.config.rolling_law == "constant" and prep.sv["rolling_law"] == "constant"
 
 
 def test_slump_resumes_a_crashed_filling(tmp_path, monkeypatch):
     """A crash during the filling (before the lift) loses at most one chunk: `resume` continues the
-    settle from the filling checkpoint and the run ends where the uninterrupted one ends; the
-    filling checkpoint is removed once the lift has its own; a fresh run ignores a stale one."""
+    settle from the checkpoint and the run ends where the uninterrupted one ends; a fresh run
+    removes a stale checkpoint instead of reading it."""
     from jaxdem import checkpoint as ck
 
     monkeypatch.setattr(slump, "FILL_CHUNK", 400)
@@ -125,33 +132,33 @@ def test_slump_resumes_a_crashed_filling(tmp_path, monkeypatch):
     def crash_in_settle(path, members, meta):
         real_save(path, members, meta)
         phases.append(meta.get("phase"))
-        if phases.count("settle") == 2:
+        if phases.count("settle") == 3:  # the phase's start, then two chunks
             raise RuntimeError("simulated crash")
 
-    monkeypatch.setattr(slump._checkpoint, "save", crash_in_settle)
+    monkeypatch.setattr(ck, "save", crash_in_settle)
     with pytest.raises(RuntimeError, match="simulated crash"):
         slump.run_slump(str(tmp_path / "res"), **kw)
-    fill = tmp_path / "res" / "filling_checkpoint.npz"
-    assert fill.exists() and not (tmp_path / "res" / "checkpoint.npz").exists()
-    assert int(ck.load(str(fill))[0][0]["step"]) == 800
-    monkeypatch.setattr(slump._checkpoint, "save", real_save)
+    fill = tmp_path / "res" / "checkpoint.npz"
+    members, meta = ck.load(str(fill))
+    assert meta["phase"] == "settle" and int(members[0]["step"]) == 800
+    monkeypatch.setattr(ck, "save", real_save)
     os.makedirs(tmp_path / "stale")
-    shutil.copy(fill, tmp_path / "stale" / "filling_checkpoint.npz")
+    shutil.copy(fill, tmp_path / "stale" / "checkpoint.npz")
     with pytest.raises(ValueError, match="fricr"):
         slump.run_slump(str(tmp_path / "res"), resume=True, **{**kw, "fricr": 0.5})
     res = slump.run_slump(str(tmp_path / "res"), resume=True, **kw)
-    assert not fill.exists() and (tmp_path / "res" / "checkpoint.npz").exists()
+    assert ck.load(str(fill))[1]["phase"] == "lift"
     assert res["particle_count"] == ref["particle_count"] and res["steps"] == ref["steps"]
     assert res["pile_height_mm"] == pytest.approx(ref["pile_height_mm"], abs=1e-6)
     from jaxdem.io import read_trajectory
     a = read_trajectory(str(tmp_path / "ref" / "trajectory.h5"))
     b = read_trajectory(str(tmp_path / "res" / "trajectory.h5"))
     np.testing.assert_allclose(b["position"][-1], a["position"][-1], atol=1e-9)
-    # A fresh run starts over: a stale filling checkpoint (of another fricr: reading it would be
-    # refused) is removed, not read.
+    # A fresh run starts over: a stale checkpoint (of another fricr: reading it would be refused)
+    # is replaced, not read.
     fresh = slump.run_slump(str(tmp_path / "stale"), **{**kw, "fricr": 0.5})
     assert fresh["parameters"]["fricr"] == pytest.approx(0.5)
-    assert not (tmp_path / "stale" / "filling_checkpoint.npz").exists()
+    assert ck.load(str(tmp_path / "stale" / "checkpoint.npz"))[1]["params"]["fricr"] == pytest.approx(0.5)
     with pytest.raises(ValueError, match="resume"):
         slump.run_slump(str(tmp_path / "none"), resume=True, **kw)
 

@@ -1,102 +1,124 @@
-"""Settling column: grains poured into a tube on a steel plate settle under gravity.
+"""Settling column: grains poured into a tube on a steel plate settle under gravity
+(docs/scenarios.md, "Column").
 
 The README's first command. Small scale: coarse grains (every river-sand diameter of Table 4
-times `size_scale`) in a narrower tube, finishing in minutes on 2 CPU cores; full scale: about
-32,000 river-sand grains in the 14 mm tube, levelled at 8 mm (the slump specimen and the benchmark).
+times `size_scale`) in a narrower tube, minutes on 2 CPU cores; full scale: about 32,000
+river-sand grains in the 14 mm tube, levelled at 8 mm (the slump specimen and the benchmark).
+One phase, `settle`, until the grains are at rest or `max_time`.
 """
 
 from __future__ import annotations
 
 import math
-import os
 
-import jax.numpy as jnp
 import numpy as np
 
-from .. import __version__
 from .. import measure, packing
-from ..io import TrajectoryWriter, write_summary
-from ..simulate import kinetic_energy, resolve_params, run, translational_kinetic_energy
+from ..experiment import Field, Phase, Run, Trajectories, nonnegative, positive, side_view_png
+from ..io import write_summary
+from ..simulate import kinetic_energy, resolve_params, translational_kinetic_energy
 from ..state import make_state
 from ..walls import make_walls
-from ._common import Clock, ScenarioParam, make_physics, prepare_out, resolve, side_view_png, split_overrides
 
-PARAMETERS = {
-    "tube_diameter": ScenarioParam(7.0e-3, 14.0e-3, "m", "inner diameter of the tube"),
-    "fill_height": ScenarioParam(6.0e-3, 8.0e-3, "m", "target height of the settled column (sets the grain count)"),
-    "size_scale": ScenarioParam(2.0, 1.0, "-", "factor on every grain diameter of the distribution"),
-    "distribution": ScenarioParam("river_sand", "river_sand", "-", "size distribution name (Table 4)"),
-    "n_particles": ScenarioParam(0, 0, "-", "grain count; 0 = from fill_height at packing fraction 0.6"),
-    "max_time": ScenarioParam(0.08, 0.12, "s", "longest simulated time"),
-    "rest_ke_per_grain": ScenarioParam(1e-12, 1e-13, "J", "run stops when the mean translational kinetic energy per "
-                                       "grain falls below this (a grain spinning in place keeps its rotational energy)"),
-    "output_interval": ScenarioParam(2.0e-3, 2.0e-3, "s", "simulated time between trajectory frames"),
-    "drop_velocity": ScenarioParam(0.3, 0.3, "m/s", "initial downward speed of the poured grains"),
+FIELDS = {
+    "tube_diameter": positive(7.0e-3, 14.0e-3, "m", "inner diameter of the tube"),
+    "fill_height": positive(6.0e-3, 8.0e-3, "m", "target height of the settled column (sets the grain count)"),
+    "size_scale": positive(2.0, 1.0, "-", "factor on every grain diameter of the distribution"),
+    "distribution": Field("river_sand", "river_sand", "-", "size distribution name (Table 4)",
+                          choices=tuple(packing.SIZE_DISTRIBUTIONS)),
+    "n_particles": nonnegative(0, 0, "-", "grain count; 0 = from fill_height at packing fraction 0.6"),
+    "max_time": nonnegative(0.08, 0.12, "s", "longest simulated time"),
+    "rest_ke_per_grain": nonnegative(1e-12, 1e-13, "J", "run stops when the mean translational kinetic energy per "
+                                     "grain falls below this (a grain spinning in place keeps its rotational energy)"),
+    "output_interval": positive(2.0e-3, 2.0e-3, "s", "simulated time between trajectory frames"),
+    "drop_velocity": Field(0.3, 0.3, "m/s", "initial downward speed of the poured grains"),
 }
+# Quasi-static: a resting contact's overlap is below float32's resolution of a coordinate; the
+# mixed mode gives float64 positions at float32 law cost.
+PRECISION = "mixed"
+MAY_CHANGE_ON_RESUME = ("max_time", "rest_ke_per_grain")
+
+
+def _maker(sv, top, rmax, dtype):
+    R = 0.5 * sv["tube_diameter"]
+    walls = make_walls(planes=[dict(point=(0, 0, 0), normal=(0, 0, 1))],
+                       cylinders=[dict(base=(0, 0, 0), axis=(0, 0, 1), radius=R, length=top)])
+    m = 1.1 * R
+    return lambda x, r, **kw: make_state(x, r, walls=walls, box_lo=(-m, -m, -2 * rmax), box_hi=(m, m, top + 2 * rmax),
+                                         dtype=dtype, **kw)
 
 
 def build(scale: str = "small", seed: int = 0, dtype: str = "float32", **overrides):
-    """Build the initial state of the column. Returns (state, config, params, scenario values)."""
-    phys, scen = split_overrides(overrides, PARAMETERS)
-    sv = resolve(PARAMETERS, scale, scen)
-    params = make_physics(phys, jnp.float32 if dtype == "float32" else jnp.float64)
+    """The poured column: (state, config, params with dt resolved, scenario values)."""
+    run = Run("column", FIELDS, None, scale=scale, seed=seed, dtype=dtype, overrides=overrides)
+    state, config, params, _ = _build(run)
+    return state, config, params, run.sv
+
+
+def _build(run: Run):
+    sv = run.sv
     R = 0.5 * sv["tube_diameter"]
-    if not R > 0:
-        raise ValueError(f"Scenario parameter 'tube_diameter' = {sv['tube_diameter']} [m] must be > 0")
     n = sv["n_particles"] or packing.estimate_count(math.pi * R * R * sv["fill_height"], sv["distribution"],
                                                    scale=sv["size_scale"])
-    x, r = packing.loose_column(n, R, sv["distribution"], seed=seed, scale=sv["size_scale"])
+    x, r = packing.loose_column(n, R, sv["distribution"], seed=run.seed, scale=sv["size_scale"])
     top = float(x[:, 2].max()) + 4 * float(r.max())
-    walls = make_walls(planes=[dict(point=(0, 0, 0), normal=(0, 0, 1))],
-                       cylinders=[dict(base=(0, 0, 0), axis=(0, 0, 1), radius=R, length=top)],
-                       dtype=params.density.dtype)
     v = np.zeros_like(x)
     v[:, 2] = -sv["drop_velocity"]
-    m = 1.1 * R
-    state, config = make_state(x, r, velocity=v, walls=walls, box_lo=(-m, -m, -2 * float(r.max())),
-                               box_hi=(m, m, top + 2 * float(r.max())), dtype=dtype)
-    params = resolve_params(params, r)
-    return state, config, params, sv
+    setup = {"top": top, "rmax": float(r.max())}
+    state, config = _maker(sv, top, float(r.max()), run.dtype)(x, r, velocity=v)
+    return state, config, resolve_params(run.params, r), setup
 
 
 def run_column(out: str, scale: str = "small", seed: int = 0, dtype: str = "float32", progress: bool = True,
-               **overrides) -> dict:
-    """Run the settling column and write the output contract into `out`. Returns the summary dict."""
-    clock = Clock()
-    state, config, params, sv = build(scale, seed, dtype, **overrides)
-    prepare_out(out)
+               resume: bool = False, **overrides) -> dict:
+    """Run the settling column and write the output contract into `out`; returns the summary."""
+    run = Run("column", FIELDS, out, scale=scale, seed=seed, dtype=dtype, progress=progress, resume=resume,
+              may_change=MAY_CHANGE_ON_RESUME, overrides=overrides)
+    sv = run.sv
+    if run.resume:
+        setup = run.saved["setup"]
+        params = resolve_params(run.params.replace(dt=run.saved["time_step_s"]), run.saved_arrays[0]["radius"])
+        run.check_resume(run.identity(params))
+        state = config = None
+    else:
+        state, config, params, setup = _build(run)
+    run.prepare_out()
     dt = float(params.dt)
-    chunk = max(1, int(round(sv["output_interval"] / dt)))
-    n_steps = int(math.ceil(sv["max_time"] / dt))
-    n = state.n
     ke_fn = lambda s: kinetic_energy(s, params)
-    # Translational: a grain spinning about its contact normal is not resisted by any law here and
-    # would hold the total energy above the rest level until max_time.
+    # Translational: a grain spinning about its contact normal is not resisted by any law here.
     rest_fn = lambda s: float(translational_kinetic_energy(s, params))
-    rest = sv["rest_ke_per_grain"] * n
-    with TrajectoryWriter(os.path.join(out, "trajectory.h5"), config, params, ke_fn,
-                          extra_attrs={"scenario": "column", "scenario_parameters": sv}) as w:
-        w.append(state)
-        state, config, info = run(state, params, config, n_steps, chunk=chunk, on_chunk=w.append, progress=progress,
-                                  label=f"column {scale}", stop_when=lambda s: rest_fn(s) < rest)
+    traj = Trajectories(run, [run.path("trajectory.h5")], params, {"scenario": "column", "scenario_parameters": sv},
+                        ke_fn, phase="settle")
+
+    def start(run_, s, cfg):
+        traj.append(s)
+        return s, cfg
+
+    phase = Phase("settle", int(math.ceil(sv["max_time"] / dt)), max(1, int(round(sv["output_interval"] / dt))),
+                  start=start, on_chunk=traj.append, stop_when=lambda s: rest_fn(s) < sv["rest_ke_per_grain"] * s.n)
+    with traj:
+        state, config, info = run.phases(state, config, params, [phase],
+                                         meta={**run.identity(params), "setup": setup, "time_step_s": dt},
+                                         make=lambda _phase, x, r: _maker(sv, setup["top"], setup["rmax"], dtype)(
+                                             x, r, wall_overlap_tolerance=math.inf))
+    info = info["settle"]
     x, r, act = np.asarray(state.position), np.asarray(state.radius), np.asarray(state.active)
     R = 0.5 * sv["tube_diameter"]
     height = measure.column_height(x, r, act)
+    rmax = float(r.max())
     summary = {
-        "scenario": "column", "scale": scale, "seed": seed, "jaxdem_version": __version__, "dtype": dtype,
-        "particle_count": n, "time_step_s": dt, "steps": info["steps"], "simulated_time_s": float(state.time),
-        "parameters": params.to_dict(), "scenario_parameters": sv,
+        **run.header(), "particle_count": state.n, "time_step_s": dt, "steps": info["steps"],
+        "simulated_time_s": float(state.time), "parameters": params.to_dict(), "scenario_parameters": sv,
         "column_height_mm": height * 1e3,
-        "packing_fraction": measure.packing_fraction_cylinder(x, r, R - float(r.max()), 2 * float(r.max()),
-                                                              max(3 * float(r.max()), height - 2 * float(r.max())), act),
+        "packing_fraction": measure.packing_fraction_cylinder(x, r, R - rmax, 2 * rmax, max(3 * rmax, height - 2 * rmax),
+                                                              act),
         "coordination_number": measure.coordination_number(x, r, state.pairs.i, state.pairs.j, act),
         "kinetic_energy_J": float(ke_fn(state)), "translational_kinetic_energy_J": rest_fn(state),
-        "at_rest": bool(rest_fn(state) < rest),
+        "at_rest": bool(rest_fn(state) < sv["rest_ke_per_grain"] * state.n),
         "lost_particles": info["lost_particles"], "status": info["status"],
-        "wall_time_s": clock.elapsed(), "particle_steps_per_s": info["particle_steps_per_s"],
+        "wall_time_s": run.elapsed(), "particle_steps_per_s": info["particle_steps_per_s"],
         "neighbour_regrows": info["regrows"],
     }
-    side_view_png(os.path.join(out, "side_view.png"), x, r, act,
-                  title=f"settled column, {n} grains, H = {height * 1e3:.2f} mm")
-    write_summary(os.path.join(out, "summary.json"), summary)
+    side_view_png(run.path("side_view.png"), x, r, act, title=f"settled column, {state.n} grains, H = {height * 1e3:.2f} mm")
+    write_summary(run.path("summary.json"), summary)
     return summary

@@ -10,28 +10,10 @@ energy per grain below --rest-ke) or at --max-time. One case per process.
         [--set NAME=VALUE ...] [--resume]
 
 --set: any scenario or physical parameter of `drop.sweep` (e.g. surface_tension=0.36,
-capillary_walls=1); prep.NAME=VALUE sets the physics of the dry plug's preparation only.
+capillary_walls=1, rolling_law=constant); prep.NAME=VALUE sets the physics of the dry plug's preparation only.
 Writes OUT/table.json, OUT/table.csv and one folder per case (`jaxdem.scenarios.drop.sweep`).
 """
 import argparse
-
-INTEGER = ("capillary_walls", "capillary_on_contact", "rolling_constant_torque", "seed")
-
-
-def parse_sets(items):
-    """{name: value} and {prep name: value} from NAME=VALUE strings."""
-    extra, prep = {}, {}
-    for item in items or []:
-        k, sep, v = item.partition("=")
-        if not sep or not k:
-            raise ValueError(f"--set expects NAME=VALUE, got {item!r}")
-        val = int(float(v)) if k in INTEGER else float(v)
-        if k.startswith("prep."):
-            prep[k[5:]] = val
-        else:
-            extra[k] = val
-    return extra, prep
-
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -45,11 +27,14 @@ def main(argv=None):
     case = tuple(float(v) for v in a.case.split(":"))
     if len(case) != 3:
         raise ValueError(f"case {a.case!r} must be S:THETA_DEG:H_CM")
-    extra, prep = parse_sets(a.set)
+    from jaxdem.experiment import parse_sets
+    from jaxdem.scenarios import drop
+
+    sets = parse_sets(a.set)
+    extra = {k: v for k, v in sets.items() if not k.startswith("prep.")}
+    prep = {k[5:]: v for k, v in sets.items() if k.startswith("prep.")}
     if prep:
         extra["prep_physics"] = prep
-
-    from jaxdem.scenarios import drop
 
     kw = {**drop.REDUCED_PLUG, "output_interval": 5e-3, "pair_capacity_factor": 1.3, **extra}
     for row in drop.sweep(a.out, cases=[case], **kw, max_time=a.max_time, rest_ke_per_grain=a.rest_ke,

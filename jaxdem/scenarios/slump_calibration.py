@@ -1,0 +1,160 @@
+"""The slump test as a calibration model (calibration/README.md).
+
+`prepare_columns` fills, settles and levels one column per seed once (`jaxdem.scenarios.slump`'s
+phases), pads them to one particle count and starts the tube; `SlumpEnsemble` is the
+`jaxdem.calibrate.Ensemble` that lifts every prepared column with given parameters and measures
+(H [mm], angle [deg]) with differentiable estimators; `calibrate_slump` is the fit behind
+`jaxdem calibrate slump`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+import os
+
+import jax.numpy as jnp
+import numpy as np
+
+from .. import measure, packing
+from ..calibrate import Ensemble, FrozenDict, Prepared
+from ..state import make_state
+from ..transfer import carry_history, pad_index
+from .slump import _start_lift, build, measure_hard, t_clear
+
+# The reduced scale of a 2-core CPU (calibration/README.md): the paper's tube and fill halved, grains
+# twice the paper's diameters, E = 70 MPa (dt 32x longer; resting overlaps < 0.5 % of a radius),
+# lift at 0.1 m/s, and 80 ms of settling after the tube has cleared (the pile creeps for longer
+# than 20 ms at low rolling friction).
+CALIBRATION_SCALE = {"tube_diameter": 7.0e-3, "fill_height": 4.0e-3, "size_scale": 2.0, "lift_speed": 0.1,
+                     "prep_time": 0.03, "relax_time": 0.005, "youngs_modulus": 70e6}
+CALIBRATION_SETTLE_S = 0.08  # simulated time after the tube clears the pile [s]
+CALIBRATION_BOUNDS = {"fricr": (0.005, 1.0), "fricd": (0.01, 1.5)}
+
+
+@dataclasses.dataclass
+class PreparedSlump(Prepared):
+    """Levelled columns, one per seed (`calibrate.Prepared`), the tube already moving up.
+
+    sv: scenario values. seeds, n_grains: seeds and real grains per member (the rest are
+    inactive ghost grains parked at the plate's edge, outside every measurement).
+    t_clear: time for the tube to clear [s]. settle_s: simulated time after clearing [s].
+    """
+
+    sv: dict = None
+    seeds: tuple = ()
+    n_grains: tuple = ()
+    t_clear: float = 0.0
+    settle_s: float = 0.0
+
+    def with_lift(self, lift_speed: float | None = None, settle_s: float | None = None) -> "PreparedSlump":
+        """The same columns lifted at `lift_speed` [m/s] (> 0) and/or settled `settle_s` [s] (>= 0)
+        after clearing: common random numbers across lift speeds."""
+        v = float(self.sv["lift_speed"] if lift_speed is None else lift_speed)
+        settle = float(self.settle_s if settle_s is None else settle_s)
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"lift_speed = {lift_speed} [m/s] must be > 0")
+        if not (math.isfinite(settle) and settle >= 0):
+            raise ValueError(f"settle_s = {settle_s} [s] must be >= 0")
+        sv = {**self.sv, "lift_speed": v}
+        tc = t_clear(sv, float(np.max(np.asarray(self.states.radius))))
+        return dataclasses.replace(self, states=_start_lift(self.states, v), sv=sv, t_clear=tc, settle_s=settle,
+                                   n_steps=int(math.ceil((tc + settle) / float(self.params.dt))))
+
+    def describe(self) -> dict:
+        return {"seeds": list(self.seeds), "grains_per_seed": list(self.n_grains), "n_steps_lift": self.n_steps,
+                "time_step_s": float(self.params.dt), "lift_time_s": self.n_steps * float(self.params.dt),
+                "t_clear_s": self.t_clear, "settle_after_clear_s": self.settle_s,
+                "scenario_parameters": self.sv, "base_parameters": self.params.to_dict()}
+
+
+def _ghost_positions(extra, box_lo, box_hi, rmax):
+    """Parking slots for `extra` inactive grains: a row along each side of the plate [m]."""
+    lo, hi = np.asarray(box_lo), np.asarray(box_hi)
+    along = np.arange(lo[1] + 2 * rmax, hi[1] - 2 * rmax, 3.0 * rmax)
+    slots = [(xx, yy) for xx in (hi[0] - 2 * rmax, lo[0] + 2 * rmax) for yy in along]
+    if extra > len(slots):
+        raise ValueError(f"Cannot park {extra} ghost grains on the plate's edge ({len(slots)} slots)")
+    return np.array([[a, b, 0.5 * (lo[2] + hi[2])] for a, b in slots[:extra]]).reshape(-1, 3)
+
+
+def prepare_columns(seeds=(0, 1, 2, 3), scale: str = "small", dtype: str = "float64", progress: bool = False,
+                    settle_s: float = CALIBRATION_SETTLE_S, headroom: float = 1.3, n_pad: int | None = None,
+                    **overrides) -> PreparedSlump:
+    """Fill, settle and level one column per seed ONCE, pad them to one particle count with
+    ghost grains, give them one neighbour capacity and start the tube. `overrides` as for
+    `build`; `**CALIBRATION_SCALE` gives the reduced calibration scale."""
+    from ..batch import harmonise, stack
+
+    built = [build(scale, int(s), dtype, progress, **overrides) for s in seeds]
+    sv, params, cfg0 = built[0][3], built[0][2], built[0][1]
+    n_real = [b[0].n for b in built]
+    M = n_pad or max(n_real)
+    box = dict(box_lo=cfg0.neighbors.box_lo, box_hi=cfg0.neighbors.box_hi, dtype=dtype, rolling_law=sv["rolling_law"])
+    states, cf0 = [], None
+    for st, *_ in built:
+        x, r = np.asarray(st.position), np.asarray(st.radius)
+        g = _ghost_positions(M - st.n, box["box_lo"], box["box_hi"], float(r.max()))
+        z3 = np.zeros((M - st.n, 3))
+        new, cf = make_state(np.concatenate([x, g]), np.concatenate([r, np.full(M - st.n, r.min())]),
+                             velocity=np.concatenate([np.asarray(st.velocity), z3]),
+                             angular_velocity=np.concatenate([np.asarray(st.angular_velocity), z3]), walls=st.walls, **box)
+        new, cf0 = carry_history(st, new, pad_index(st.n, M)), cf0 or cf
+        states.append(_start_lift(new.replace(active=jnp.asarray(np.arange(M) < st.n), time=st.time), sv["lift_speed"]))
+    states, config = harmonise(states, cf0, headroom, 1.0)
+    tc = t_clear(sv, float(np.max(np.asarray(states[0].radius))))
+    return PreparedSlump(states=stack(states), config=config, params=params, sv=sv, seeds=tuple(int(s) for s in seeds),
+                         n_grains=tuple(n_real), n_steps=int(math.ceil((tc + settle_s) / float(params.dt))), t_clear=tc,
+                         settle_s=settle_s)
+
+
+def measure_soft(state, sv: dict, n_bins: int = 40):
+    """(H [mm], angle [deg]) of a pile, differentiable (jax; ghost grains excluded): H by
+    `measure.soft_pile_height` in the central disc (temperature 0.1 mm x size_scale), the angle
+    by `measure.soft_angle_of_repose` on `measure.soft_radial_profile` (bins of `profile_bin`)."""
+    r = state.radius
+    rmax = 0.5 * float(packing.SIZE_DISTRIBUTIONS["river_sand"][0].max()) * sv["size_scale"]
+    H = measure.soft_pile_height(state.position, r, state.active, centre_radius=max(1.0e-3, 2 * rmax),
+                                 temperature=0.1e-3 * sv["size_scale"], edge_softness=1e-5)
+    c, h, mass = measure.soft_radial_profile(state.position, r, sv["profile_bin"], n_bins, 2e-5, 1e-5)
+    return jnp.stack([H * 1e3, measure.soft_angle_of_repose(c, h, mass)])
+
+
+class SlumpEnsemble(Ensemble):
+    """The slump as a calibration model: theta -> per-seed (H [mm], angle [deg]) from `measure_soft`
+    after the lift and settling of every prepared column (`calibrate.Ensemble`)."""
+
+    def __init__(self, prepared: PreparedSlump, names=("fricr", "fricd"), fixed: dict | None = None,
+                 progress: bool = False):
+        sv = FrozenDict(prepared.sv)
+        super().__init__(prepared, functools.partial(measure_soft, sv=sv), names, fixed,
+                         hard=functools.partial(measure_hard, sv=sv), progress=progress)
+
+
+def calibration_target(sv: dict) -> tuple[dict, dict]:
+    """(target, sigma) at the scale of `sv`: H = 7.0/8.0 of the fill height (the paper's 7.0 mm of
+    an 8 mm fill), angle 21.3 +- 0.9 deg; sigma_H = the angle's relative uncertainty applied to H."""
+    H = 7.0 / 8.0 * sv["fill_height"] * 1e3
+    return {"H_mm": H, "angle_deg": 21.3}, {"H_mm": 0.9 / 21.3 * H, "angle_deg": 0.9}
+
+
+def calibrate_slump(out: str, init: dict | None = None, seeds=(0, 1, 2, 3), max_iter: int = 8, fd_rel: float = 0.25,
+                    scale: str = "calibration", progress: bool = True, **overrides) -> dict:
+    """Fit (fricr, fricd) to the slump target with optax: CRN central FD of the ensemble mean, adam
+    on the logit box, lr 0.5 x 0.9^k, fitted = mean of the last half of the iterates; writes
+    `out/summary.json` after every iteration. scale 'calibration' = `CALIBRATION_SCALE`."""
+    import optax
+
+    from .. import calibrate as cal
+
+    kw = {**(CALIBRATION_SCALE if scale == "calibration" else {}), **overrides}
+    prep = prepare_columns(seeds=seeds, scale="small" if scale == "calibration" else scale, progress=progress, **kw)
+    target, sigma = calibration_target(prep.sv)
+    sched = optax.exponential_decay(0.5, transition_steps=1, decay_rate=0.9)
+    os.makedirs(out, exist_ok=True)
+    return cal.calibrate(SlumpEnsemble(prep), target, sigma, init or {"fricr": 0.1, "fricd": 0.3}, CALIBRATION_BOUNDS,
+                         method="crn_fd", fd_steps={"fricr": fd_rel, "fricd": fd_rel}, learning_rate=sched,
+                         optimizer=optax.adam(sched), max_iter=max_iter, loss_tol=0.25,
+                         out=os.path.join(out, "summary.json"), progress=progress,
+                         extra={"scale": {"name": scale, **prep.describe()}, "seeds": list(seeds)})
