@@ -1,9 +1,8 @@
-"""DEM-FEM coupling: grains against the outer faces of linear-elastic FEM bodies (spec PHYSICS 7).
+"""DEM-FEM coupling: grains against the outer faces of linear-elastic FEM bodies (docs/physics.md §7).
 
 The exterior quads of the FEM bodies are split into triangles that are the triangle walls of
 the DEM state; every step their corners are placed at the current node positions and move with
-the node velocities. A grain touches a face through the same wall laws as any wall (spec
-PHYSICS 3); the reaction, minus the force on the grain, is handed to the face's nodes with the
+the node velocities. A grain touches a face through the same wall laws as any wall (docs/physics.md §3); the reaction, minus the force on the grain, is handed to the face's nodes with the
 barycentric weights of the contact point (weights sum to one, so momentum balances exactly), as
 LS-DYNA's AUTOMATIC_NODES_TO_SURFACE does with the bilinear shape functions. For the flat or
 faceted faces used here (bar ends, the inside of a sleeve) the two triangles of a quad are the

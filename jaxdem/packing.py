@@ -1,7 +1,7 @@
 """Specimen generation: size distributions, loose lattice fill, settling under gravity, levelling.
 
 Deterministic for a seed. Sizes follow Flores-Johnson et al. 2016, Table 4, with the fractions
-read as number fractions (spec SCENARIOS, slump test).
+read as number fractions (docs/scenarios.md, slump test).
 """
 
 from __future__ import annotations

@@ -1,8 +1,7 @@
 """Walls: infinite planes, finite cylinders (inside or outside) and triangle surfaces.
 
 A wall only provides geometry (closest point, normal, distance, velocity there); the force comes
-from the same laws as particle-particle contacts with the wall limit of the mixing rules (spec
-PHYSICS 3). Every wall moves with a prescribed velocity (the slump-test tube lift). Triangle
+from the same laws as particle-particle contacts with the wall limit of the mixing rules (docs/physics.md §3). Every wall moves with a prescribed velocity (the slump-test tube lift). Triangle
 surfaces also return barycentric weights, so the FEM coupling can hand the reaction to nodes.
 """
 

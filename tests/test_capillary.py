@@ -91,7 +91,7 @@ def test_bridge_work_is_the_integral_of_the_force_to_rupture(r1, r2, vol, theta)
 
 
 def test_paper_worked_example_vol():
-    # Section 3.2: S = 10 %, e = 0.88 -> VOL = 0.16 (with nc = 5.5, spec PHYSICS 4).
+    # Section 3.2: S = 10 %, e = 0.88 -> VOL = 0.16 (with nc = 5.5, docs/physics.md §4).
     assert contact.vol_from_void_ratio(0.10, 0.88, 5.5) == pytest.approx(0.16, abs=0.001)
     # The general form reduces to it for one size.
     r, n = 0.18e-3, 1000

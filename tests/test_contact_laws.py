@@ -1,4 +1,4 @@
-"""Contact laws against closed forms (spec PHYSICS 2-3)."""
+"""Contact laws against closed forms (docs/physics.md §2-3)."""
 
 import math
 
@@ -14,7 +14,7 @@ from helpers import contact_time_scale, two_spheres
 
 
 def test_restitution_closed_form_values():
-    # Spec PHYSICS 2: zeta = 0.7 gives e = 0.210 with the clip; the unclipped form is smaller.
+    # docs/physics.md §2: zeta = 0.7 gives e = 0.210 with the clip; the unclipped form is smaller.
     assert float(contact.restitution_coefficient(0.7)) == pytest.approx(0.2103, abs=5e-4)
     assert float(contact.restitution_coefficient(0.0)) == pytest.approx(1.0)
     assert float(contact.restitution_coefficient(0.7, clipped=False)) == pytest.approx(math.exp(-math.pi * 0.7 / math.sqrt(1 - 0.49)), rel=1e-6)

@@ -12,7 +12,7 @@ import pytest
 from jaxdem import fem
 
 E_STEEL, NU_STEEL, RHO_STEEL = 210e9, 0.3, 7800.0
-C0_STEEL = math.sqrt(E_STEEL / RHO_STEEL)  # 5189 m/s (spec PHYSICS 6)
+C0_STEEL = math.sqrt(E_STEEL / RHO_STEEL)  # 5189 m/s (docs/physics.md §6)
 
 
 def _distorted_box(n=3, size=0.03, amp=0.2, seed=0):

@@ -99,7 +99,7 @@ def test_min_height_drops_a_monolayer_apron_from_the_flank_fit():
 
 
 def test_equal_volume_cone_angle_closed_form():
-    # Spec PHYSICS 9: a 21.3 deg cone 7.0 mm high holds pi H^3 / (3 tan^2) = 2363 mm3; the 14 x 8
+    # docs/physics.md §9: a 21.3 deg cone 7.0 mm high holds pi H^3 / (3 tan^2) = 2363 mm3; the 14 x 8
     # mm tube's 1231.5 mm3 at 7.0 mm is a cone of atan(sqrt(pi H^3 / (3 V))) = 28.37 deg.
     H = 7e-3
     v_cone = math.pi * H**3 / (3 * math.tan(math.radians(21.3)) ** 2)

@@ -1,4 +1,4 @@
-"""SHPB signal analysis on closed-form synthetic signals (spec PHYSICS 8)."""
+"""SHPB signal analysis on closed-form synthetic signals (docs/physics.md §8)."""
 
 import math
 import warnings

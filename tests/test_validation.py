@@ -52,7 +52,7 @@ def test_time_step_above_stability_limit_refused():
 
 
 def test_lsdyna_default_tssfac_is_unstable_with_ndamp_07():
-    # Spec PHYSICS 5: TSSFAC = 0.9 in eq. (5) exceeds the damped limit 0.736 sqrt(m*/Kn).
+    # docs/physics.md §5: TSSFAC = 0.9 in eq. (5) exceeds the damped limit 0.736 sqrt(m*/Kn).
     state, _ = make_state([[0, 0, 0]], [1e-4], **BOX)
     with pytest.raises(ValueError, match="stability"):
         simulate.resolve_params(make_params(TSSFAC=0.9), state.radius)

@@ -1,4 +1,4 @@
-"""HDF5 trajectory writer/reader (output contract of spec SCENARIOS) and summary.json.
+"""HDF5 trajectory writer/reader (output contract, docs/scenarios.md §2) and summary.json.
 
 Each field is a dataset with a leading frame axis, extended and flushed after every frame, so a
 crash keeps every frame written so far. Each dataset carries a `units` attribute; the file carries
