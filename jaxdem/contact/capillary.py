@@ -1,6 +1,6 @@
 """Capillary liquid bridge (Rabinovich et al. 2005 as implemented in LS-DYNA R8).
 
-Flores-Johnson et al. 2016, eqs. (11)-(13); rupture distance of Lian et al. 1993; spec PHYSICS 4.
+Flores-Johnson et al. 2016, eqs. (11)-(13); rupture distance of Lian et al. 1993; docs/physics.md §4.
 All functions take arrays and broadcast; SI units, angles in radians.
 
 The force laws are `lsdyna_force` (eq. 11, what LS-DYNA keeps) and `rabinovich_force` (eq. 11
@@ -8,7 +8,7 @@ plus the contact-line term of Rabinovich et al. 2005, Langmuir 21:5451), each a 
 gap, the effective radius R and the bridge volume V; `FORCES` names them. Which one acts, whether
 bridges form only on contact (Willett et al. 2000, Langmuir 16:9396; MercuryDPM; `bridge_flag`)
 and whether grains bridge to walls (`capillary_force_wall`) are entries of the law table
-(`jaxdem.contact.laws`, slots "capillary" and "capillary_wall"; spec PHYSICS 3-4).
+(`jaxdem.contact.laws`, slots "capillary" and "capillary_wall"; docs/physics.md §3-4).
 """
 
 from __future__ import annotations
@@ -142,7 +142,7 @@ def capillary_force_rabinovich(gap, r1, r2, *, surface_tension, contact_angle, v
     at the neck, what LS-DYNA keeps); the second is the vertical surface-tension pull along the
     three-phase contact line (Rabinovich et al. 2005, Langmuir 21:5451), of filling angle alpha
     given by the small-angle sphere geometry d_sp = R (1 - cos alpha) ~ R alpha^2 / 2, i.e.
-    alpha^2 = 2 d_sp / R (spec PHYSICS 4). While overlapping (ds < 0) the ds = 0 value is used.
+    alpha^2 = 2 d_sp / R (docs/physics.md §4). While overlapping (ds < 0) the ds = 0 value is used.
     The first term is evaluated as cos(theta) (1 - ds / sqrt(ds^2 + 2V/(pi R))) and d_sp as
     a / (ds + sqrt(ds^2 + 2a)), a = V/(pi R), so value and gradient are finite at ds = 0.
     At ds = 0 the force exceeds F0 = 2 pi R gamma cos(theta) by 2 pi R gamma sin(alpha0)
@@ -226,7 +226,7 @@ def vol_from_saturation(saturation, porosity, coordination, mean_radius, specime
 
 
 def vol_from_void_ratio(saturation, void_ratio, coordination):
-    """The single-size form of `vol_from_saturation`: VOL = 10 S e / nc (spec PHYSICS 4)."""
+    """The single-size form of `vol_from_saturation`: VOL = 10 S e / nc (docs/physics.md §4)."""
     if not 0 < saturation < 1:
         raise ValueError(f"Field 'saturation' = {saturation} [-] must lie in (0, 1)")
     if not void_ratio > 0 or not coordination > 0:

@@ -1,7 +1,7 @@
 """Parameter mixing: effective mass, stiffness, radii and friction of one contact.
 
 Particle-particle: eq. (4) of Flores-Johnson et al. 2016 with both bulk moduli; particle-wall: the
-wall is infinitely massive and large (spec PHYSICS 3): Kn = k_p r_p NORMK, m* = m_p, R_roll = r_p.
+wall is infinitely massive and large (docs/physics.md §3): Kn = k_p r_p NORMK, m* = m_p, R_roll = r_p.
 Which Params field feeds the rolling coefficient, and R_roll of a pair, are entries of the law
 table (`jaxdem.contact.laws`, slots "rolling" and "rolling_wall").
 """
@@ -27,7 +27,7 @@ def sphere_mass(radius, density):
 
 
 def sphere_inertia(mass, radius):
-    """Moment of inertia 2/5 m r^2 [kg m^2] (spec PHYSICS 1)."""
+    """Moment of inertia 2/5 m r^2 [kg m^2] (docs/physics.md §1)."""
     return 0.4 * mass * radius * radius
 
 
@@ -103,7 +103,7 @@ def mix_particle_particle(r1, m1, r2, m2, params, laws: Laws = Laws()) -> Contac
 
 
 def mix_particle_wall(r1, m1, params, laws: Laws = Laws()) -> ContactMix:
-    """Mix a particle (radius [m], mass [kg]) with a rigid wall (spec PHYSICS 3); R_roll = r_p and
+    """Mix a particle (radius [m], mass [kg]) with a rigid wall (docs/physics.md §3); R_roll = r_p and
     the rolling coefficient's field from `laws` (slot "rolling_wall")."""
     k = params.bulk_modulus()
     kn = k * r1 * params.NORMK

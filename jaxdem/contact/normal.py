@@ -1,6 +1,6 @@
 """Normal contact law: linear spring-dashpot with tension clipping.
 
-Flores-Johnson et al. 2016, eqs. (3), (4), (7), (8); spec PHYSICS section 2.
+Flores-Johnson et al. 2016, eqs. (3), (4), (7), (8); docs/physics.md §2.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ def normal_force(overlap, overlap_rate, kn, meff, ndamp):
 
 
 def restitution_coefficient(ndamp, clipped: bool = True):
-    """Closed-form head-on restitution coefficient of the linear spring-dashpot (spec PHYSICS 2).
+    """Closed-form head-on restitution coefficient of the linear spring-dashpot (docs/physics.md §2).
 
     With the tension clip the contact ends when the force reaches zero:
     e = exp(-zeta psi / sqrt(1 - zeta^2)), psi = pi - atan2(2 zeta sqrt(1 - zeta^2), 1 - 2 zeta^2);

@@ -1,6 +1,6 @@
 """Rolling resistance capped at Mr = mu_r R_roll FN: the law functions of the "rolling" slot.
 
-Flores-Johnson et al. 2016, eq. (10) with the length the paper's form lacks (spec PHYSICS 2). The
+Flores-Johnson et al. 2016, eq. (10) with the length the paper's form lacks (docs/physics.md §2). The
 effective coefficient mu_r (`ContactMix.rolling_coefficient`) is fricr, or L / R_roll for a fixed
 lever L [m]: which one is the lever convention of the law-table entry (`jaxdem.contact.laws`).
 

@@ -1,7 +1,7 @@
 """Tangential contact law: spring with history, dashpot, Coulomb cap with static/dynamic friction.
 
 Flores-Johnson et al. 2016, eqs. (6), (8), (9); Cundall & Strack 1979; Luding 2008 (spring
-rescaling at the Coulomb limit); spec PHYSICS sections 2-3.
+rescaling at the Coulomb limit); docs/physics.md §2-3.
 """
 
 from __future__ import annotations
