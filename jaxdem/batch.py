@@ -89,6 +89,7 @@ def run_batched(states, params, config, n_steps: int, *, chunk: int = 1000, on_c
     Returns (states, config, info).
     """
     n = int(np.prod(states.position.shape[:2]))
+    config.check_params(member(params, 0))
     stepper = Stepper(advance=lambda s, c, k: advance_batched(s, params, c, k), grow=grow_batched, n_particles=n)
     return run_chunks(states, config, n_steps, chunk, stepper, on_chunk=on_chunk, progress=progress, label=label,
                       stop_when=stop_when)

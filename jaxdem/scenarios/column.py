@@ -14,8 +14,7 @@ import math
 import numpy as np
 
 from .. import measure, packing
-from ..experiment import Field, Phase, Run, Trajectories, nonnegative, positive, side_view_png
-from ..io import write_summary
+from ..experiment import Field, Phase, Run, Trajectories, law_fields, laws_of, nonnegative, positive, side_view_png
 from ..simulate import kinetic_energy, resolve_params, translational_kinetic_energy
 from ..state import make_state
 from ..walls import make_walls
@@ -32,6 +31,7 @@ FIELDS = {
                                      "grain falls below this (a grain spinning in place keeps its rotational energy)"),
     "output_interval": positive(2.0e-3, 2.0e-3, "s", "simulated time between trajectory frames"),
     "drop_velocity": Field(0.3, 0.3, "m/s", "initial downward speed of the poured grains"),
+    **law_fields("in the column"),
 }
 # Quasi-static: a resting contact's overlap is below float32's resolution of a coordinate; the
 # mixed mode gives float64 positions at float32 law cost.
@@ -45,7 +45,7 @@ def _maker(sv, top, rmax, dtype):
                        cylinders=[dict(base=(0, 0, 0), axis=(0, 0, 1), radius=R, length=top)])
     m = 1.1 * R
     return lambda x, r, **kw: make_state(x, r, walls=walls, box_lo=(-m, -m, -2 * rmax), box_hi=(m, m, top + 2 * rmax),
-                                         dtype=dtype, **kw)
+                                         dtype=dtype, laws=laws_of(sv), **kw)
 
 
 def build(scale: str = "small", seed: int = 0, dtype: str = "float32", **overrides):
@@ -60,6 +60,7 @@ def _build(run: Run):
     R = 0.5 * sv["tube_diameter"]
     n = sv["n_particles"] or packing.estimate_count(math.pi * R * R * sv["fill_height"], sv["distribution"],
                                                    scale=sv["size_scale"])
+    run.check_memory(n)
     x, r = packing.loose_column(n, R, sv["distribution"], seed=run.seed, scale=sv["size_scale"])
     top = float(x[:, 2].max()) + 4 * float(r.max())
     v = np.zeros_like(x)
@@ -70,10 +71,11 @@ def _build(run: Run):
 
 
 def run_column(out: str, scale: str = "small", seed: int = 0, dtype: str = "float32", progress: bool = True,
-               resume: bool = False, **overrides) -> dict:
-    """Run the settling column and write the output contract into `out`; returns the summary."""
+               resume: bool = False, overwrite: bool = False, **overrides) -> dict:
+    """Run the settling column and write the output contract into `out`; returns the summary.
+    `resume`: continue the run in `out` from its checkpoint; `overwrite`: replace a run there."""
     run = Run("column", FIELDS, out, scale=scale, seed=seed, dtype=dtype, progress=progress, resume=resume,
-              may_change=MAY_CHANGE_ON_RESUME, overrides=overrides)
+              overwrite=overwrite, may_change=MAY_CHANGE_ON_RESUME, overrides=overrides)
     sv = run.sv
     if run.resume:
         setup = run.saved["setup"]
@@ -108,7 +110,7 @@ def run_column(out: str, scale: str = "small", seed: int = 0, dtype: str = "floa
     rmax = float(r.max())
     summary = {
         **run.header(), "particle_count": state.n, "time_step_s": dt, "steps": info["steps"],
-        "simulated_time_s": float(state.time), "parameters": params.to_dict(), "scenario_parameters": sv,
+        "simulated_time_s": float(state.time), "parameters": params.to_dict(config.laws), "scenario_parameters": sv,
         "column_height_mm": height * 1e3,
         "packing_fraction": measure.packing_fraction_cylinder(x, r, R - rmax, 2 * rmax, max(3 * rmax, height - 2 * rmax),
                                                               act),
@@ -120,5 +122,4 @@ def run_column(out: str, scale: str = "small", seed: int = 0, dtype: str = "floa
         "neighbour_regrows": info["regrows"],
     }
     side_view_png(run.path("side_view.png"), x, r, act, title=f"settled column, {state.n} grains, H = {height * 1e3:.2f} mm")
-    write_summary(run.path("summary.json"), summary)
-    return summary
+    return run.finish(summary)

@@ -22,8 +22,8 @@ import numpy as np
 from .. import measure, packing
 from ..batch import harmonise, member, shard, shard_count, stack
 from ..contact.capillary import vol_from_saturation
-from ..experiment import Field, Phase, Run, Trajectories, cached, nonnegative, positive, switch, top_view_png
-from ..io import write_summary
+from ..experiment import (Field, Phase, Run, Trajectories, cached, law_fields, laws_of, nonnegative, positive, switch,
+                          top_view_png)
 from ..simulate import check_range, kinetic_energy, resolve_params, run, translational_kinetic_energy
 from ..state import Status, make_state
 from ..transfer import carry_history, reallocate
@@ -54,9 +54,7 @@ FIELDS = {
     "bond_time": nonnegative(0.005, 0.005, "s", "longest time the dry-settled plug rests in its ring on the plate "
                              "with its bridges on (each case's S and theta) before the impact (earlier once at "
                              "rest); 0 = the bridges are switched on at the impact"),
-    "rolling_law": Field("spring", "spring", "-", "rolling resistance in the bonding and the impact: 'spring' "
-                         "(Ai et al. 2011 type C) or 'constant' (type A); the dry plug is prepared with the spring",
-                         choices=("spring", "constant")),
+    **law_fields("in the bonding and the impact (the dry plug is prepared with the default spring)"),
 }
 PRECISION = "float32"  # an impact: overlaps are large
 MAY_CHANGE_ON_RESUME = ("max_time", "rest_ke_per_grain")  # stopping rules, not physics
@@ -68,6 +66,7 @@ REDUCED_PLUG = dict(size_scale=1.0, specimen_diameter=5e-3, specimen_height=3e-3
 _MAX_CHUNK = 2000  # steps per jitted call of a batch
 _PLUG_KEYS = ("specimen_diameter", "specimen_height", "dry_density", "size_scale", "n_particles", "prep_time")
 _WET_FIELDS = ("VOL", "contact_angle", "surface_tension")
+_DERIVED = ("VOL", "contact_angle", "dt", "time_step_s")  # per case, from the plug
 
 # Flores-Johnson et al. 2016, Table 2 (experiment: mean, sd) and Table 5 (LS-DYNA): pile height at
 # the centre [mm] of the full 14 mm x 8 mm plug by (saturation [-], contact angle [deg], height [cm]).
@@ -113,17 +112,20 @@ def _on_plate(sv, dtype, x, r, top, **kw):
                       dtype=dtype, **kw)
 
 
-def prepare_plug(sv, params, dtype="float32", seed=0, progress=True, cache=True):
+def prepare_plug(sv, params, dtype="float32", seed=0, progress=True, cache=True, runner=None, members=1):
     """The plug settled dry in the ring on the plate: a `State`-like namespace (position [m],
     radius [m], pairs.i/j, pair_history, info), cached in $JAXDEM_CACHE by every input it depends
     on (specimen fields, dry physics, seed, dtype; not S, theta or h).
 
     Dry first: the paper prepares its specimens at a controlled dry density before wetting them;
-    poured with bridges on, grains stick at first touch and the plug stays far looser."""
+    poured with bridges on, grains stick at first touch and the plug stays far looser. `runner`: a
+    `Run` whose memory check the grain count must pass (for `members` cases)."""
     def compute():
         R, H = 0.5 * sv["specimen_diameter"], sv["specimen_height"]
         mean_mass = packing.mean_volume("river_sand", sv["size_scale"]) * float(params.density)
         n = sv["n_particles"] or int(round(sv["dry_density"] * math.pi * R * R * H / mean_mass))
+        if runner is not None:
+            runner.check_memory(n, members)
         x, r = packing.loose_column(n, R, "river_sand", seed=seed, scale=sv["size_scale"])
         state, config = _in_ring(sv, dtype, x, r)
         p = resolve_params(params, r)
@@ -190,14 +192,15 @@ def _cases(saturations, contact_angles_deg, heights_cm, cases):
 def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(25.0,), scale: str = "small",
           seed: int = 0, dtype: str = "float32", progress: bool = True, pair_capacity_factor: float = 2.0,
           cases=None, cache: bool = True, prep_physics: dict | None = None, resume: bool = False,
-          single: bool = False, **overrides) -> list[dict]:
+          overwrite: bool = False, single: bool = False, **overrides) -> list[dict]:
     """Run every (saturation, contact angle, drop height) case as one batched computation.
 
     The cases are the product of the three lists, or exactly the `cases` triples (saturation [-],
     contact angle [deg], drop height [cm]). `cache`: reuse a dry plug prepared earlier with the
     same inputs. `prep_physics`: physics overrides for the dry plug only (default: the impact's).
     `out/checkpoint.npz` holds every case's complete state after every chunk; `resume=True`
-    continues from it (the same call; a larger `max_time` extends it). Writes `out/table.csv`,
+    continues from it (the same call; a larger `max_time` extends it); `overwrite` replaces an
+    earlier run in `out` (otherwise refused). Writes `out/table.csv`,
     `out/table.json` and per case summary.json, trajectory.h5, top_view.png: in one folder per
     case, or (`single`, one case) in `out` itself. Returns the table rows. The batch is split
     over all devices when their number divides the case count.
@@ -205,11 +208,12 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
     cases = _cases(saturations, contact_angles_deg, heights_cm, cases)
     overrides = {**overrides, "saturation": cases[0][0]}
     runner = Run("drop", FIELDS, out, scale=scale, seed=seed, dtype=dtype, progress=progress, resume=resume,
-                 may_change=MAY_CHANGE_ON_RESUME, overrides=overrides)
+                 overwrite=overwrite, may_change=MAY_CHANGE_ON_RESUME, overrides=overrides)
     sv = runner.sv
     prep_base = runner.params.replace(**{k: float(v) for k, v in (prep_physics or {}).items()})
-    runner.prepare_out()
-    plug = prepare_plug(sv, prep_base, dtype, seed, progress, cache=cache)
+    if runner.resume:  # everything but what the plug decides, before the plug is prepared or cached
+        runner.check_resume(runner.identity([runner.params] * len(cases), cases=cases), derived=_DERIVED)
+    plug = prepare_plug(sv, prep_base, dtype, seed, progress, cache=cache, runner=runner, members=len(cases))
     stats = {**_specimen_stats(plug, sv), "plug_preparation": {**plug.info, "physics_overrides": dict(prep_physics or {})}}
     vols = [vol_from_saturation(s, stats["porosity"], stats["coordination_number"], stats["mean_radius_m"],
                                 stats["specimen_volume_m3"], stats["particle_count"]) for s, _, _ in cases]
@@ -226,8 +230,9 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
     identity = runner.identity(plist, cases=cases, VOL=vols, time_step_s=dt)
     if runner.resume:
         runner.check_resume(identity)
-    wet_kw = dict(capillary=True, params=p_max, rolling_law=sv["rolling_law"],
-                  capillary_on_contact=bool(sv["capillary_on_contact"]))
+    runner.prepare_out()
+    bridges = "lsdyna_on_contact" if sv["capillary_on_contact"] else "lsdyna"
+    wet_kw = dict(params=p_max)
     rest = lambda b: bool(np.all(np.asarray(tke_b(b, params_b)) < sv["rest_ke_per_grain"] * plug.n))
     tke_b = jax.jit(jax.vmap(translational_kinetic_energy))
     bonded = sv["bond_time"] > 0
@@ -237,9 +242,9 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
 
     def make(phase, x, r, **kw):
         if phase == "bond":
-            return _in_ring(sv, dtype, x, r, geometry["bond"], **wet_kw, **kw)
-        return _on_plate(sv, dtype, x, r, geometry["impact"], **wet_kw, capillary_walls=bool(sv["capillary_walls"]),
-                         **kw)
+            return _in_ring(sv, dtype, x, r, geometry["bond"], laws=laws_of(sv, capillary=bridges), **wet_kw, **kw)
+        return _on_plate(sv, dtype, x, r, geometry["impact"], **wet_kw, **kw, laws=laws_of(
+            sv, capillary=bridges, capillary_wall="sphere_plane" if sv["capillary_walls"] else "none"))
 
     def impact(run_, states, config):
         """Every case's plug lifted just above the bare plate at its impact velocity, bridges and
@@ -331,11 +336,11 @@ def _report(runner, cases, vols, plist, params_b, states, stats, bond_info, bind
                    "impact_velocity_m_per_s": _impact_speed(h), "VOL": v, **stats, "time_step_s": float(plist[k].dt),
                    "steps": info["steps"], "simulated_time_s": float(m.time), "kinetic_energy_J": float(kes[k]),
                    "translational_kinetic_energy_J": float(tkes[k]), "at_rest": bool(tkes[k] < rest),
-                   "parameters": plist[k].to_dict(), "scenario_parameters": sv, **res,
+                   "parameters": plist[k].to_dict(runner.config.laws), "scenario_parameters": sv, **res,
                    "wall_time_s": runner.elapsed(), "particle_steps_per_s": info["particle_steps_per_s"],
                    "batch_size": len(cases), "status": Status.describe(int(m.status)),
                    "resumed_from_time_s": runner.resumed_at, **b}
-        write_summary(os.path.join(folders[k], "summary.json"), summary)
+        runner.finish(summary, folders[k])
         top_view_png(os.path.join(folders[k], "top_view.png"), m.position, m.radius, m.active, sv["plate_size"],
                      f"h = {h:g} cm, S = {s * 100:g} %, theta = {a:g} deg")
         rows.append({"saturation": s, "contact_angle_deg": a, "drop_height_cm": h, "VOL": v,
@@ -349,11 +354,12 @@ def _report(runner, cases, vols, plist, params_b, states, stats, bond_info, bind
                      "folder": os.path.relpath(folders[k], runner.out)})
     runner.write_table(rows, plug=stats, wall_time_s=runner.elapsed(), particle_steps_per_s=info["particle_steps_per_s"],
                        scale=runner.scale, devices=shard_count(len(cases)))
+    runner._manifest(status="finished", wall_time_s=runner.elapsed())
     return rows
 
 
 def run_drop(out: str, scale: str = "small", seed: int = 0, dtype: str = "float32", progress: bool = True,
-             resume: bool = False, **overrides) -> dict:
+             resume: bool = False, overwrite: bool = False, **overrides) -> dict:
     """One drop test: summary.json, trajectory.h5 and top_view.png in `out`; returns the summary.
     `resume=True` continues the run in `out` from its checkpoint (see `sweep`)."""
     s = overrides.pop("saturation", FIELDS["saturation"].default(scale))
@@ -362,7 +368,7 @@ def run_drop(out: str, scale: str = "small", seed: int = 0, dtype: str = "float3
     if a is None:
         a = math.degrees(float(overrides.pop("contact_angle", math.radians(40.0))))
     case = [tuple(FIELDS[n].cast(n, v, scale) for n, v in (("saturation", s), ("drop_height_cm", h)))]
-    sweep(out, scale=scale, seed=seed, dtype=dtype, progress=progress, resume=resume, single=True,
+    sweep(out, scale=scale, seed=seed, dtype=dtype, progress=progress, resume=resume, overwrite=overwrite, single=True,
           cases=[(case[0][0], float(a), case[0][1])], **overrides)
     import json
 

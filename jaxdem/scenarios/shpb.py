@@ -29,7 +29,6 @@ from .. import fem, hopkinson, measure, packing, shpb_analysis
 from ..contact.capillary import vol_from_saturation
 from ..coupling import CoupledState, grow_coupled, make_coupling
 from ..experiment import Field, Run, Trajectories, cached, nonnegative, positive
-from ..io import write_summary
 from ..loop import Stepper, run_chunks
 from ..params import MATERIALS
 from ..simulate import grow_capacity, kinetic_energy, resolve_params, run
@@ -89,6 +88,7 @@ def _prepare_specimen(sv, params, dtype, seed, progress):
     Rc = R * math.cos(math.pi / sv["tube_circ"])  # the sleeve's inner polygon: grains inside its incircle
     n = sv["n_particles"] or packing.estimate_count(math.pi * Rc * Rc * L, "quikrete_1961",
                                                     packing_fraction=sv["packing_fraction"], scale=sv["size_scale"])
+    Run("shpb", {}, None, dtype=dtype).check_memory(n)
     x, r = packing.loose_column(n, Rc, "quikrete_1961", seed=seed, scale=sv["size_scale"])
     rmax = float(r.max())
     top = float((x[:, 2] + r).max()) + 0.05 * rmax
@@ -151,14 +151,15 @@ def _prepare_specimen(sv, params, dtype, seed, progress):
     return {"position": np.asarray(state.position, float), "radius": np.asarray(state.radius, float)}, info
 
 
-def setup(scale: str = "small", seed: int = 0, dtype: str = "float32", progress: bool = True, **overrides):
+def setup(scale: str = "small", seed: int = 0, dtype: str = "float32", progress: bool = True, out: str | None = None,
+          overwrite: bool = False, **overrides):
     """The prepared specimen in the coupled bars-sleeve system (no output written): a namespace with
     cs (CoupledState), params, p_fem (the FEM-only time step), coupling, config, probes,
     n_surfaces, sv, prep and fem info, c0 [m/s], t_arrive, t_dem, t_end, duration [s], R, L [m],
-    vol, nc, wet, dt, dt_dem, dt_fem [s], surfaces, and the `Run` (`run`)."""
+    vol, nc, wet, dt, dt_dem, dt_fem [s], surfaces, and the `Run` (`run`, writing into `out`)."""
     import types
 
-    runner = Run("shpb", FIELDS, None, scale=scale, seed=seed, dtype=dtype, progress=progress,
+    runner = Run("shpb", FIELDS, out, scale=scale, seed=seed, dtype=dtype, progress=progress, overwrite=overwrite,
                  overrides={**overrides, "gravity": (0.0, 0.0, 0.0)})
     sv = runner.sv
     for k in ("incident", "transmitted"):
@@ -198,6 +199,7 @@ def setup(scale: str = "small", seed: int = 0, dtype: str = "float32", progress:
     dem, config = make_state(xs, rs, walls=walls, box_lo=(-m, -m, -ov), box_hi=(m, m, L + ov), dtype=dtype,
                              capillary=wet, params=params if wet else None, wall_overlap_tolerance=0.5)
     params = resolve_params(params, dem.radius)
+    config.check_params(params)
     dt_dem = float(params.dt)
     dt_fem = sv["fem_time_step_factor"] * fem.stable_time_step(model, material)
     dt = min(dt_dem, dt_fem)
@@ -232,11 +234,11 @@ PROBE_NAMES = hopkinson.PROBE_NAMES
 
 
 def run_shpb(out: str, scale: str = "small", seed: int = 0, dtype: str = "float32", progress: bool = True,
-             **overrides) -> dict:
-    """Run the SHPB test and write the output contract into `out`; returns the summary."""
-    su = setup(scale, seed, dtype, progress, **overrides)
+             overwrite: bool = False, **overrides) -> dict:
+    """Run the SHPB test and write the output contract into `out` (`overwrite`: replace an earlier
+    run there); returns the summary."""
+    su = setup(scale, seed, dtype, progress, out=out, overwrite=overwrite, **overrides)
     runner, sv, params, config, cs = su.run, su.sv, su.params, su.config, su.cs
-    runner.out = out
     runner.prepare_out()
     # Phase 1: FEM only, at the FEM's own time step, until shortly before the wave reaches the specimen.
     n1 = int(su.t_dem / float(su.p_fem.dt))
@@ -295,7 +297,7 @@ def run_shpb(out: str, scale: str = "small", seed: int = 0, dtype: str = "float3
     pk3, pkd = peaks["3-wave"], peaks["direct (mean of faces)"]
     summary = {
         **runner.header(), "particle_count": cs.n, "time_step_s": su.dt, "time_step_dem_default_s": su.dt_dem,
-        "time_step_fem_stable_s": su.dt_fem / sv["fem_time_step_factor"], "parameters": params.to_dict(),
+        "time_step_fem_stable_s": su.dt_fem / sv["fem_time_step_factor"], "parameters": params.to_dict(config.laws),
         "scenario_parameters": sv, "specimen": su.prep, "fem": su.fem_info, "saturation": sv["saturation"],
         "VOL": su.vol, "coordination_number_used": su.nc if su.wet else None, "bar_wave_speed_m_per_s": su.c0,
         "peak_stress_MPa": pk3[0] / 1e6, "strain_at_peak": pk3[1],
@@ -310,5 +312,4 @@ def run_shpb(out: str, scale: str = "small", seed: int = 0, dtype: str = "float3
         "paper": "Fig. 10 (no table): fricr 0.3 slightly stiffer than 0.1; fricr 0.01 softer with a lower peak; "
                  "S = 20 % close to dry",
     }
-    write_summary(runner.path("summary.json"), summary)
-    return summary
+    return runner.finish(summary)

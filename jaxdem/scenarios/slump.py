@@ -19,8 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import measure, packing
-from ..experiment import Field, Phase, Run, Trajectories, nonnegative, positive, side_view_png
-from ..io import write_summary
+from ..experiment import Phase, Run, Trajectories, law_fields, laws_of, nonnegative, positive, side_view_png
 from ..simulate import kinetic_energy, resolve_params, translational_kinetic_energy
 from ..state import make_state
 from ..transfer import carry_history, subset_index
@@ -40,9 +39,7 @@ FIELDS = {
     "plate_size": positive(0.06, 0.06, "m", "side of the square plate (domain)"),
     "output_interval": positive(5.0e-3, 5.0e-3, "s", "simulated time between trajectory frames"),
     "profile_bin": positive(0.5e-3, 0.5e-3, "m", "radial bin width of the surface profile"),
-    "rolling_law": Field("spring", "spring", "-", "rolling resistance for the whole run: 'spring' (elastic-plastic "
-                         "spring, Ai et al. 2011 type C) or 'constant' (constant torque with a no-reversal limiter, "
-                         "type A)", choices=("spring", "constant")),
+    **law_fields("for the whole run"),
 }
 # Quasi-static: a resting contact's overlap is below float32's resolution of a coordinate; the
 # mixed mode gives float64 positions at float32 law cost.
@@ -61,7 +58,7 @@ def _maker(sv, setup, dtype, **kw):
     R = 0.5 * sv["tube_diameter"]
     return lambda x, r, **more: make_state(x, r, walls=_tube_walls(R, setup["tube_length"]),
                                            box_lo=tuple(setup["box_lo"]), box_hi=tuple(setup["box_hi"]), dtype=dtype,
-                                           rolling_law=sv["rolling_law"], **kw, **more)
+                                           laws=laws_of(sv), **kw, **more)
 
 
 def _pour(run: Run):
@@ -69,6 +66,7 @@ def _pour(run: Run):
     sv = run.sv
     R, H = 0.5 * sv["tube_diameter"], sv["fill_height"]
     n = sv["n_particles"] or int(1.15 * packing.estimate_count(math.pi * R * R * H, "river_sand", scale=sv["size_scale"]))
+    run.check_memory(n)
     x, r = packing.loose_column(n, R, "river_sand", seed=run.seed, scale=sv["size_scale"])
     rmax = float(r.max())
     top = float(x[:, 2].max()) + 4 * rmax
@@ -119,15 +117,15 @@ def build(scale="small", seed=0, dtype="float32", progress=True, **overrides):
 
 
 def run_slump(out: str, scale: str = "small", seed: int = 0, dtype: str = "float32", progress: bool = True,
-              resume: bool = False, **overrides) -> dict:
+              resume: bool = False, overwrite: bool = False, **overrides) -> dict:
     """Run the slump test and write the output contract into `out`; returns the summary.
 
     `out/checkpoint.npz` holds the complete state after every chunk of every phase (atomically).
     `resume=True` continues from it: the same call, with a larger `max_time` or another
     `rest_ke_per_grain` if wanted (any other change is refused, naming the field); the trajectory
-    (written from the lift on) is continued in place."""
+    (written from the lift on) is continued in place. `overwrite`: replace an earlier run in `out`."""
     run = Run("slump", FIELDS, out, scale=scale, seed=seed, dtype=dtype, progress=progress, resume=resume,
-              may_change=MAY_CHANGE_ON_RESUME, overrides=overrides)
+              overwrite=overwrite, may_change=MAY_CHANGE_ON_RESUME, overrides=overrides)
     sv = run.sv
     if run.resume:
         setup = run.saved["setup"]
@@ -169,7 +167,7 @@ def run_slump(out: str, scale: str = "small", seed: int = 0, dtype: str = "float
         **run.header(), "particle_count": state.n, "time_step_s": dt, "steps": int(state.step) - run.phase_start_step,
         "simulated_time_s": float(state.time) - t0,
         "resumed_from_time_s": None if run.resumed_at is None or run.saved.get("phase") != "lift" else run.resumed_at - t0,
-        "parameters": params.to_dict(), "scenario_parameters": sv, **obs,
+        "parameters": params.to_dict(config.laws), "scenario_parameters": sv, **obs,
         "kinetic_energy_J": float(ke_fn(state)), "translational_kinetic_energy_J": rest_fn(state),
         "at_rest": bool(rest_fn(state) < sv["rest_ke_per_grain"] * state.n),
         # A softened grain (youngs_modulus) is a fair stand-in only while the overlaps stay small.
@@ -183,8 +181,7 @@ def run_slump(out: str, scale: str = "small", seed: int = 0, dtype: str = "float
     side_view_png(run.path("side_view.png"), x, r, act,
                   title=f"slump: H = {obs['pile_height_mm']:.2f} mm, angle = {obs['angle_of_repose_deg']:.1f} deg")
     _profile_png(run.path("profile.png"), obs)
-    write_summary(run.path("summary.json"), summary)
-    return summary
+    return run.finish(summary)
 
 
 def observe(state, sv) -> dict:

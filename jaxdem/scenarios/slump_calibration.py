@@ -91,7 +91,7 @@ def prepare_columns(seeds=(0, 1, 2, 3), scale: str = "small", dtype: str = "floa
     sv, params, cfg0 = built[0][3], built[0][2], built[0][1]
     n_real = [b[0].n for b in built]
     M = n_pad or max(n_real)
-    box = dict(box_lo=cfg0.neighbors.box_lo, box_hi=cfg0.neighbors.box_hi, dtype=dtype, rolling_law=sv["rolling_law"])
+    box = dict(box_lo=cfg0.neighbors.box_lo, box_hi=cfg0.neighbors.box_hi, dtype=dtype, laws=cfg0.laws)
     states, cf0 = [], None
     for st, *_ in built:
         x, r = np.asarray(st.position), np.asarray(st.radius)
