@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 
 from . import scenarios as _scenarios
@@ -66,6 +67,8 @@ def main(argv=None) -> int:
     r.add_argument("--resume", action="store_true", help="column, drop and slump: continue the run in --out from "
                    "its checkpoint (same --set values; a larger max_time extends it; the slump also "
                    "resumes a filling that was interrupted before the lift)")
+    r.add_argument("--overwrite", action="store_true", help="replace an earlier run in --out (without it, or "
+                   "--resume, a folder holding one is refused)")
     sw = sub.add_parser("sweep", help="batched sweep of a scenario (one compilation for all cases)",
                         formatter_class=argparse.RawDescriptionHelpFormatter, epilog=epilog)
     sw.add_argument("scenario", choices=["drop"])
@@ -82,6 +85,7 @@ def main(argv=None) -> int:
     sw.add_argument("--out", required=True, help="output folder (table.csv, table.json, one folder per case)")
     _precision(sw, "float32")
     sw.add_argument("--quiet", action="store_true")
+    sw.add_argument("--overwrite", action="store_true", help="replace an earlier sweep in --out")
     sw.add_argument("--resume", action="store_true", help="continue the sweep in --out from its checkpoint "
                     "(same cases and --set values; a larger max_time extends it)")
     cal = sub.add_parser("calibrate", help="fit fricr and fricd to the slump test with optax (writes DIR/summary.json)",
@@ -95,6 +99,8 @@ def main(argv=None) -> int:
     cal.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a parameter (repeatable)")
     cal.add_argument("--out", required=True, help="output folder")
     cal.add_argument("--quiet", action="store_true")
+    ca = sub.add_parser("cache", help="list or clear the prepared specimens in $JAXDEM_CACHE (~/.cache/jaxdem)")
+    ca.add_argument("--clear", action="store_true", help="delete every prepared specimen (they are re-made on demand)")
     b = sub.add_parser("bench", help="time steady stepping of a settled column; prints one JSON line")
     b.add_argument("--particles", type=int, default=32000, help="number of grains (river sand, 14 mm tube)")
     b.add_argument("--steps", type=int, default=2000, help="timed steps")
@@ -115,14 +121,17 @@ def main(argv=None) -> int:
                 if args.scenario == "shpb":
                     raise ValueError("--resume is available for the column, drop and slump tests, not 'shpb'")
                 extra["resume"] = True
+            if args.overwrite:
+                extra["overwrite"] = True
             summary = fn(args.out, scale=args.scale, seed=args.seed, dtype=dtype, progress=not args.quiet,
                          **extra, **parse_sets(args.set))
             # Scalars only: a profile or a window (lists, dicts) is in summary.json, not on the terminal.
             keys = [k for k in summary if (k.endswith(("_mm", "_deg", "_MPa", "_s", "_per_s", "_J"))
                                            or k in ("particle_count", "packing_fraction", "coordination_number",
-                                                    "profile_exponent", "at_rest"))
+                                                    "profile_exponent", "at_rest", "lost_particles"))
                     and (summary[k] is None or isinstance(summary[k], (int, float, bool)))]
             print(json.dumps({k: summary[k] for k in keys}, indent=1))
+            _warn(summary)
             print(f"outputs in {args.out}: summary.json, trajectory.h5 (+ .xdmf), PNG figures")
         elif args.command == "sweep":
             from .scenarios import drop
@@ -141,7 +150,8 @@ def main(argv=None) -> int:
                     cases.append(tuple(float(v) for v in parts))
             rows = drop.sweep(args.out, floats(args.saturation, "saturation"), floats(args.contact_angle_deg, "contact-angle-deg"),
                               floats(args.height_cm, "height-cm"), scale=args.scale, seed=args.seed, dtype=dtype,
-                              progress=not args.quiet, cases=cases, resume=args.resume, **parse_sets(args.set))
+                              progress=not args.quiet, cases=cases, resume=args.resume, overwrite=args.overwrite,
+                              **parse_sets(args.set))
             for r in rows:
                 print(json.dumps(r))
             print(f"table in {args.out}/table.csv and table.json")
@@ -170,15 +180,37 @@ def main(argv=None) -> int:
             print(json.dumps({k: summary.get(k) for k in ("target", "initial", "fitted", "achieved", "gradient_method",
                                                           "simulations")}, indent=1, default=str))
             print(f"summary in {args.out}/summary.json")
+        elif args.command == "cache":
+            from .experiment import cache_entries
+
+            entries = cache_entries()
+            for path, size in entries:
+                print(f"{size / 2**20:9.2f} MiB  {path}")
+            print(f"{len(entries)} prepared specimen(s), {sum(s_ for _, s_ in entries) / 2**20:.2f} MiB")
+            if args.clear:
+                for path, _ in entries:
+                    os.remove(path)
+                print(f"cleared {len(entries)} file(s)")
         elif args.command == "bench":
             from .bench import bench_main
 
             print(json.dumps(bench_main(args.particles, args.steps, dtype, settle_steps=args.settle_steps,
                                         liggghts_dump=args.liggghts_dump, progress=not getattr(args, "quiet", False))))
-    except ValueError as e:
+    except (ValueError, OSError) as e:
         print(f"jaxdem: error: {e}", file=sys.stderr)
         return 2
     return 0
+
+
+def _warn(summary: dict) -> None:
+    """A warning on stderr for lost grains or status bits in a summary."""
+    lost = summary.get("lost_particles") or 0
+    status = summary.get("status") or []
+    if lost:
+        print(f"jaxdem: warning: {lost} of {summary.get('particle_count')} grains left the domain (lost_particles)",
+              file=sys.stderr)
+    if status:
+        print(f"jaxdem: warning: status {status}", file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -31,7 +31,7 @@ from . import checkpoint as _checkpoint
 from .params import PARAM_UNITS, make_params
 
 __all__ = ["Field", "positive", "nonnegative", "switch", "parse_sets", "resolve_inputs", "Run", "Phase", "cache_path",
-           "cached", "Trajectories", "figure", "side_view_png", "top_view_png"]
+           "cached", "cache_root", "cache_entries", "Trajectories", "RUN_FILES", "estimate_memory", "figure", "side_view_png", "top_view_png"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,6 +85,24 @@ class Field:
         if self.hi is not None and (v > self.hi or (self.hi_open and v == self.hi)):
             raise ValueError(f"{bad} must be {'<' if self.hi_open else '<='} {self.hi}")
         return v
+
+
+def law_fields(what: str) -> dict[str, Field]:
+    """The scenario fields choosing the rolling entries of the law table (`jaxdem.contact.laws`):
+    `rolling_law` (grain-grain) and `rolling_wall` (grain-wall), for `what` (help text)."""
+    from .contact.laws import ROLLING, ROLLING_WALL
+
+    return {"rolling_law": Field("spring", "spring", "-", f"rolling resistance {what}: an entry of the law table "
+                                 f"(spring: Ai et al. 2011 type C; constant: type A; *_lever: fixed lever "
+                                 f"rolling_lever [m]; spring_particle_radius: Yade's lever)",
+                                 choices=tuple(k for k in ROLLING if k != "none")),
+            "rolling_wall": Field("same", "same", "-", "grain-wall rolling resistance: 'same' as grain-grain or "
+                                  "'own' (coefficient fricr_wall)", choices=tuple(ROLLING_WALL))}
+
+
+def laws_of(sv: dict, **slots) -> dict:
+    """The law-table mapping of a run's fields (`law_fields`) plus `slots`, for `make_state(laws=)`."""
+    return {"rolling": sv["rolling_law"], "rolling_wall": sv["rolling_wall"], **slots}
 
 
 def positive(small, full, unit, help) -> Field:
@@ -160,8 +178,21 @@ def cache_path(prefix: str, key: dict) -> str:
     import hashlib
 
     h = hashlib.sha1(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:16]
-    root = os.environ.get("JAXDEM_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "jaxdem"))
-    return os.path.join(root, f"{prefix}-{h}.npz")
+    return os.path.join(cache_root(), f"{prefix}-{h}.npz")
+
+
+def cache_root() -> str:
+    """The specimen cache folder: $JAXDEM_CACHE, default ~/.cache/jaxdem."""
+    return os.environ.get("JAXDEM_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "jaxdem"))
+
+
+def cache_entries() -> list[tuple[str, int]]:
+    """(path, size [bytes]) of every prepared specimen in the cache (`jaxdem cache`)."""
+    root = cache_root()
+    if not os.path.isdir(root):
+        return []
+    return [(os.path.join(root, f), os.path.getsize(os.path.join(root, f))) for f in sorted(os.listdir(root))
+            if f.endswith(".npz")]
 
 
 def cached(prefix: str, key: dict, compute: Callable, enabled: bool = True):
@@ -183,6 +214,63 @@ def cached(prefix: str, key: dict, compute: Callable, enabled: bool = True):
         np.savez(tmp, info=json.dumps(info), **arrays)
         os.replace(tmp, path)
     return arrays, info
+
+
+#: The files of a run in its output folder: a folder holding one is an earlier run.
+RUN_FILES = ("summary.json", "manifest.json", "checkpoint.npz", "trajectory.h5", "table.json")
+
+# Memory of a run: compilation and buffers (fixed) plus the state and neighbour lists per grain,
+# measured on the settled column (32,000 grains: 1.09 GB peak float32, 0.82 GB at 8,000) with a
+# margin for float64 and the lists' headroom.
+_MEMORY_FIXED = 0.8 * 2**30
+_MEMORY_PER_GRAIN = (16 * 1024, 32 * 1024)  # float32; mixed or float64 [bytes]
+
+
+def estimate_memory(n_grains: int, dtype: str, members: int = 1) -> float:
+    """Estimated peak memory of a run of `members` x `n_grains` grains [bytes]."""
+    return _MEMORY_FIXED + members * n_grains * _MEMORY_PER_GRAIN[dtype != "float32"]
+
+
+def machine_memory() -> float:
+    """Total memory of this machine [bytes] (0 if unknown)."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemTotal:"):
+                    return float(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return 0.0
+
+
+def _check_out(out: str, resume: bool, overwrite: bool) -> None:
+    """Refuse an output folder that is a file, lies under a file, is not writable, or holds an
+    earlier run (unless resuming or overwriting); `ValueError` naming the path."""
+    if resume and overwrite:
+        raise ValueError("Run fields 'resume' and 'overwrite' exclude each other")
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise ValueError(f"Run field 'out' = {out!r} is a file, not a folder")
+    up = os.path.abspath(out)
+    while not os.path.exists(up):
+        up = os.path.dirname(up)
+    if not os.path.isdir(up):
+        raise ValueError(f"Run field 'out' = {out!r} lies under the file {up!r}")
+    if not os.access(up, os.W_OK | os.X_OK):
+        raise ValueError(f"Run field 'out' = {out!r}: {up!r} is not writable")
+    if not (resume or overwrite) and os.path.isdir(out):
+        found = [f for f in RUN_FILES if os.path.exists(os.path.join(out, f))]
+        if found:
+            raise ValueError(f"Run field 'out' = {out!r} holds an earlier run ({', '.join(found)}): continue it with "
+                             f"--resume (resume=True) or replace it with --overwrite (overwrite=True)")
+
+
+def _dict_diff(old: dict, new: dict) -> str:
+    """The fields in which two dicts differ, with both values ('name': old in the checkpoint, new now)."""
+    diff = sorted(k for k in set(old) | set(new) if json.dumps(old.get(k)) != json.dumps(new.get(k)))
+    return "; ".join(f"'{k}': {_show(old.get(k))} in the checkpoint, {_show(new.get(k))} now" for k in diff)
 
 
 def _show(v) -> str:
@@ -232,15 +320,19 @@ class Run:
         that writes nothing, e.g. a calibration member).
       scale, seed, dtype: as for `jaxdem run`. progress: progress lines on stderr.
       resume: continue from `out/checkpoint.npz` (the same call; only `may_change` may differ).
+      overwrite: replace an earlier run in `out` (without it, and without `resume`, a folder
+        holding one of `RUN_FILES` is refused before any work).
       may_change: scenario fields a resumed run may change (stopping rules).
       overrides: scenario and physics values (`resolve_inputs`).
     """
 
     def __init__(self, name: str, fields: dict[str, Field], out: str, *, scale: str = "small", seed: int = 0,
-                 dtype: str = "float32", progress: bool = True, resume: bool = False,
+                 dtype: str = "float32", progress: bool = True, resume: bool = False, overwrite: bool = False,
                  may_change: tuple[str, ...] = (), overrides: dict | None = None):
         self.t0 = time.perf_counter()
-        self.name, self.fields, self.out = name, fields, out
+        self.name, self.fields, self.out, self.overwrite = name, fields, out, overwrite
+        if out is not None:
+            _check_out(out, resume, overwrite)
         self.scale, self.seed, self.dtype, self.progress, self.resume = scale, int(seed), dtype, progress, resume
         self.may_change = tuple(may_change)
         self.sv, self.params, self.physics = resolve_inputs(fields, scale, dict(overrides or {}), dtype)
@@ -258,11 +350,46 @@ class Run:
 
     # ------------------------------------------------------------------ folder, clock, messages
     def prepare_out(self) -> str:
-        """Create the output folder; a fresh run removes a stale checkpoint there (never read)."""
+        """Create the output folder (after every refusal: a refused call changes nothing on disk),
+        remove an earlier run's files when overwriting, and write `manifest.json` with status
+        'running' (a crashed or killed run keeps it; `finish` marks the end)."""
         os.makedirs(self.out, exist_ok=True)
-        if not self.resume and self.checkpoint_path and os.path.exists(self.checkpoint_path):
-            os.remove(self.checkpoint_path)
+        if self.overwrite and not self.resume:
+            for f in RUN_FILES + ("trajectory.xdmf",):
+                if os.path.exists(self.path(f)):
+                    os.remove(self.path(f))
+        self._manifest(status="running", started=time.strftime("%Y-%m-%dT%H:%M:%S%z"), resumed=bool(self.resume),
+                       command=sys.argv, pid=os.getpid())
         return self.out
+
+    def _manifest(self, **fields) -> None:
+        from .io import write_summary
+
+        old = {}
+        if os.path.exists(self.path("manifest.json")):
+            with open(self.path("manifest.json")) as f:
+                old = json.load(f)
+        write_summary(self.path("manifest.json"), {**old, "scenario": self.name, **fields})
+
+    def finish(self, summary: dict, folder: str | None = None) -> dict:
+        """Write `summary.json` (atomically, once the run is complete) into `folder` (default
+        `out`) and mark the manifest 'finished'. Returns `summary`."""
+        from .io import write_summary
+
+        write_summary(os.path.join(folder or self.out, "summary.json"), summary)
+        if folder is None or os.path.abspath(folder) == os.path.abspath(self.out):
+            self._manifest(status="finished", finished=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                           wall_time_s=self.elapsed())
+        return summary
+
+    def check_memory(self, n_grains: int, members: int = 1) -> None:
+        """Refuse a run whose estimated memory exceeds this machine's (`estimate_memory`)."""
+        need, have = estimate_memory(n_grains, self.dtype, members), machine_memory()
+        if have and need > have:
+            raise ValueError(f"Scenario field 'n_particles': {n_grains:,} grains x {members} member(s) need about "
+                             f"{need / 2**30:.3g} GiB ({_MEMORY_FIXED / 2**30:.2g} GiB + "
+                             f"{_MEMORY_PER_GRAIN[self.dtype != 'float32'] / 1024:.0f} kiB per grain, measured on the "
+                             f"settled column), more than this machine's {have / 2**30:.3g} GiB")
 
     def path(self, name: str) -> str:
         return os.path.join(self.out, name)
@@ -305,10 +432,24 @@ class Run:
         return _json({"scale": self.scale, "seed": self.seed, "dtype": self.dtype, "params": p,
                       "scenario": {k: v for k, v in self.sv.items() if k not in self.may_change}, **extra})
 
-    def check_resume(self, expected: dict) -> None:
+    def check_resume(self, expected: dict, derived: tuple[str, ...] = ()) -> None:
         """Refuse a checkpoint whose identity differs from `expected` (`ValueError` naming the
         field and both values). A scenario field or `Params` field the checkpoint lacks was added
-        later: the run had that field's default, which is what the comparison assumes."""
+        later: the run had that field's default, which is what the comparison assumes.
+
+        `derived`: names (top-level or `Params` fields) left out of the comparison, for a first
+        check before the work that decides them (e.g. VOL from a prepared specimen)."""
+        if derived:
+            drop = lambda d: {k: v for k, v in d.items() if k not in derived} if isinstance(d, dict) else d
+            strip = lambda ident: {k: ([drop(q) for q in v] if k == "params" and isinstance(v, list) else
+                                       drop(v) if k == "params" else v) for k, v in ident.items() if k not in derived}
+            expected = strip(expected)
+            saved_all = self.saved
+            self.saved = strip(saved_all)
+            try:
+                return self.check_resume(expected)
+            finally:
+                self.saved = saved_all
         saved = {k: self.saved.get(k) for k in expected}
         if isinstance(saved.get("scenario"), dict):
             scen = {k: self.fields[k].default(self.scale) for k in expected.get("scenario", {})
@@ -327,11 +468,15 @@ class Run:
             old = saved.get(k)
             if json.dumps(old, sort_keys=True) == json.dumps(v, sort_keys=True):
                 continue
-            if isinstance(v, dict) and isinstance(old, dict):
-                diff = sorted(kk for kk in set(v) | set(old) if json.dumps(old.get(kk)) != json.dumps(v.get(kk)))
-                shown = "; ".join(f"'{kk}': {_show(old.get(kk))} in the checkpoint, {_show(v.get(kk))} now" for kk in diff)
+            if isinstance(v, list) and isinstance(old, list) and len(v) == len(old) and all(
+                    isinstance(a, dict) and isinstance(b, dict) for a, b in zip(v, old)):
+                shown = "; ".join(f"member {q}: {_dict_diff(o, n)}" for q, (o, n) in enumerate(zip(old, v))
+                                  if json.dumps(o, sort_keys=True) != json.dumps(n, sort_keys=True))
                 raise ValueError(f"Run field 'resume': the checkpoint {self.checkpoint_path} has another '{k}' "
                                  f"({shown}); only {' and '.join(self.may_change) or 'nothing'} may change")
+            if isinstance(v, dict) and isinstance(old, dict):
+                raise ValueError(f"Run field 'resume': the checkpoint {self.checkpoint_path} has another '{k}' "
+                                 f"({_dict_diff(old, v)}); only {' and '.join(self.may_change) or 'nothing'} may change")
             raise ValueError(f"Run field 'resume': the checkpoint {self.checkpoint_path} has '{k}' = {old!r}, this "
                              f"call {v!r}; only {' and '.join(self.may_change) or 'nothing'} may change")
 
@@ -425,6 +570,7 @@ class Run:
                     ph.on_chunk(s)
                 self.save(members(s), ckpt_meta)
 
+            config.check_params(_first(params, batch))  # a Params field no law of the table reads is refused
             if not resumed:
                 self.save(members(state), ckpt_meta)
             state, config, infos[ph.name] = run_chunks(state, config, n, chunk, stepper, on_chunk=on_chunk,
@@ -481,6 +627,10 @@ class Trajectories:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _first(params, batch: bool):
+    return _member(params, 0) if batch else params
 
 
 def _member(batch, k):

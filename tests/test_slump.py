@@ -154,9 +154,11 @@ def test_slump_resumes_a_crashed_filling(tmp_path, monkeypatch):
     a = read_trajectory(str(tmp_path / "ref" / "trajectory.h5"))
     b = read_trajectory(str(tmp_path / "res" / "trajectory.h5"))
     np.testing.assert_allclose(b["position"][-1], a["position"][-1], atol=1e-9)
-    # A fresh run starts over: a stale checkpoint (of another fricr: reading it would be refused)
-    # is replaced, not read.
-    fresh = slump.run_slump(str(tmp_path / "stale"), **{**kw, "fricr": 0.5})
+    # A folder holding a stale checkpoint is refused without --overwrite; with it the run starts
+    # over and the stale checkpoint (of another fricr: reading it would be refused) is replaced.
+    with pytest.raises(ValueError, match="overwrite"):
+        slump.run_slump(str(tmp_path / "stale"), **{**kw, "fricr": 0.5})
+    fresh = slump.run_slump(str(tmp_path / "stale"), overwrite=True, **{**kw, "fricr": 0.5})
     assert fresh["parameters"]["fricr"] == pytest.approx(0.5)
     assert ck.load(str(tmp_path / "stale" / "checkpoint.npz"))[1]["params"]["fricr"] == pytest.approx(0.5)
     with pytest.raises(ValueError, match="resume"):

@@ -1,7 +1,8 @@
 """HDF5 trajectory writer/reader (output contract, docs/scenarios.md §2) and summary.json.
 
 Each field is a dataset with a leading frame axis, extended and flushed after every frame, so a
-crash keeps every frame written so far. Each dataset carries a `units` attribute; the file carries
+crash keeps every frame written so far; the file is created complete under a temporary name and
+renamed, and the XDMF sidecar is replaced atomically. Each dataset carries a `units` attribute; the file carries
 the config and parameters as JSON attributes and a schema version. An XDMF sidecar lets ParaView
 open the particles as a point cloud with radius and velocity.
 """
@@ -82,16 +83,22 @@ class TrajectoryWriter:
             self.frames = keep
             self._f.flush()
             return
-        self._f = h5py.File(path, "w")
-        self._f.attrs["schema"] = SCHEMA_VERSION
+        # Written complete under a temporary name, then renamed: a file at `path` is always a
+        # valid trajectory (schema and attributes included), even after a kill during its creation.
         from .. import __version__
-        self._f.attrs["jaxdem_version"] = __version__
-        if config is not None:
-            self._f.attrs["config"] = json.dumps(_jsonable(config))
-        if params is not None:
-            self._f.attrs["params"] = json.dumps(_jsonable(params.to_dict() if hasattr(params, "to_dict") else params))
-        for k, v in (extra_attrs or {}).items():
-            self._f.attrs[k] = json.dumps(_jsonable(v))
+
+        tmp = path + ".tmp"
+        with h5py.File(tmp, "w") as f:
+            f.attrs["schema"] = SCHEMA_VERSION
+            f.attrs["jaxdem_version"] = __version__
+            if config is not None:
+                f.attrs["config"] = json.dumps(_jsonable(config))
+            if params is not None:
+                f.attrs["params"] = json.dumps(_jsonable(params.to_dict() if hasattr(params, "to_dict") else params))
+            for k, v in (extra_attrs or {}).items():
+                f.attrs[k] = json.dumps(_jsonable(v))
+        os.replace(tmp, path)
+        self._f = h5py.File(path, "a")
         self.frames = 0
 
     def _append(self, name: str, value: np.ndarray) -> None:
@@ -144,8 +151,10 @@ class TrajectoryWriter:
                          + item("radius", (n,)) + item("velocity", (n, 3), "Vector") + "</Grid>")
         xml = ('<?xml version="1.0" ?>\n<Xdmf Version="3.0"><Domain><Grid Name="particles" GridType="Collection" '
                'CollectionType="Temporal">' + "".join(steps) + "</Grid></Domain></Xdmf>\n")
-        with open(os.path.splitext(self.path)[0] + ".xdmf", "w") as f:
+        path = os.path.splitext(self.path)[0] + ".xdmf"
+        with open(path + ".tmp", "w") as f:  # temp + rename: a kill never leaves a half-written sidecar
             f.write(xml)
+        os.replace(path + ".tmp", path)
 
     def close(self) -> None:
         if self._f:
