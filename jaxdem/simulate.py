@@ -59,26 +59,59 @@ def default_time_step(radius, params: Params) -> float:
     return float(params.TSSFAC) * math.sqrt(_contact_scales(radius, params)[1])
 
 
-def critical_time_step(radius, params: Params) -> float:
-    """Damped stability limit of one contact under central differences [s] (docs/physics.md §5).
+def _damped_limit(omega: float, zeta: float) -> float:
+    """Stability limit of a damped linear oscillator under central differences [s]:
+    (2/omega)(sqrt(1 + zeta^2) - zeta) (Belytschko et al., Nonlinear Finite Elements, 6.3)."""
+    return 2.0 / omega * (math.sqrt(1.0 + zeta * zeta) - zeta) if omega > 0 else math.inf
 
-    dt_crit = (2/omega)(sqrt(1 + zeta^2) - zeta), omega = sqrt(Kn/m*), zeta = NDAMP, for the
-    stiffest contact (1.041 sqrt(m*/Kn) at zeta = 0.7, i.e. 0.736 sqrt(m/Kn) for an equal pair);
-    the tangential spring (Kt = SHEARK Kn with TDAMP) is checked as well.
+
+def critical_time_step(radius, params: Params, rotation: bool = True) -> float:
+    """Damped stability limit of the stiffest contact under central differences [s]
+    (docs/physics.md §5): the smallest of the normal, tangential and rolling limits over the
+    contact kinds present (every pair of distinct radii, and particle-wall).
+
+    * Normal: omega = sqrt(Kn/m*), zeta = NDAMP (1.041 sqrt(m*/Kn) at zeta = 0.7).
+    * Tangential: with rotation, the contact-point slip responds to a tangential force through
+      1/m1 + 1/m2 + r1^2/I1 + r2^2/I2 = 3.5/m* for solid spheres (I = 2/5 m r^2; a wall's terms are
+      zero), so the slip mode has mass m*/3.5: omega = sqrt(3.5 Kt/m*), and the dashpot
+      2 TDAMP sqrt(m* Kt) is a damping ratio TDAMP sqrt(3.5) of it (0.676 sqrt(m*/Kn) at SHEARK = 2/7,
+      TDAMP = 0.7). Without rotation (`rotation` False) the mass is m* and the ratio TDAMP.
+    * Rolling (with rotation): the rolling spring kr = 2.25 Kn mu_r^2 R_roll^2 on the rolling
+      inertia I1 I2/(I1 + I2) (a wall: I1 + m1 r1^2), zeta = rdamp, with mu_r = fricr and, if a
+      rolling lever L is set, also L / R_roll (the stiffer of the two conventions).
     """
-    t = math.sqrt(_contact_scales(radius, params)[0])
-    zn = float(params.NDAMP)
-    lim = 2.0 * t * (math.sqrt(1 + zn * zn) - zn)
-    zt = float(params.TDAMP)
-    lim_t = 2.0 * t / math.sqrt(float(params.SHEARK)) * (math.sqrt(1 + zt * zt) - zt)
-    return min(lim, lim_t)
+    r = np.unique(np.asarray(radius, float))
+    rr = r if r.size <= 16 else np.array([r.min(), r.max()])
+    rho, k, normk = float(params.density), float(params.bulk_modulus()), float(params.NORMK)
+    m = 4.0 / 3.0 * math.pi * rr**3 * rho
+    inertia = 0.4 * m * rr**2
+    a, b = rr[:, None], rr[None, :]
+    ma, mb = m[:, None], m[None, :]
+    ia, ib = inertia[:, None], inertia[None, :]
+    # Kinds: (Kn [N/m], m* [kg], R_roll [m], rolling inertia [kg m^2]) for every pair, then every wall contact.
+    kn = np.concatenate([(k * a * k * b / (k * a + k * b) * normk).ravel(), k * rr * normk])
+    mstar = np.concatenate([(ma * mb / (ma + mb)).ravel(), m])
+    r_roll = np.concatenate([(a * b / (a + b)).ravel(), rr])
+    i_roll = np.concatenate([(ia * ib / (ia + ib)).ravel(), inertia + m * rr**2])
+    zn, zt, zr = float(params.NDAMP), float(params.TDAMP), float(params.rdamp)
+    lim = min(_damped_limit(w, zn) for w in np.sqrt(kn / mstar))
+    slip = 3.5 if rotation else 1.0
+    kt = float(params.SHEARK) * kn
+    lim = min(lim, min(_damped_limit(w, zt * math.sqrt(slip)) for w in np.sqrt(slip * kt / mstar)))
+    if rotation:
+        lever = float(params.rolling_lever)
+        mu = np.maximum(float(params.fricr), lever / r_roll if lever > 0 else 0.0)
+        kr = 2.25 * kn * mu**2 * r_roll**2
+        lim = min(lim, min(_damped_limit(w, zr) for w in np.sqrt(kr / i_roll)))
+    return float(lim)
 
 
-def resolve_params(params: Params, radius) -> Params:
-    """Validate `params` and fill in the default time step; refuse an unstable user time step."""
+def resolve_params(params: Params, radius, rotation: bool = True) -> Params:
+    """Validate `params` and fill in the default time step; refuse an unstable user time step
+    (`critical_time_step`; `rotation`: the run integrates rotations, the default)."""
     validate_params(params)
     dt = float(params.dt)
-    crit = critical_time_step(radius, params)
+    crit = critical_time_step(radius, params, rotation)
     if math.isnan(dt):
         dt = default_time_step(radius, params)
     if dt > crit:
@@ -242,8 +275,9 @@ def run(state: State, params: Params, config: Config, n_steps: int, *, chunk: in
     if n_steps < 0 or chunk < 1:
         raise ValueError(f"'n_steps' = {n_steps} must be >= 0 and 'chunk' = {chunk} >= 1")
     # Validates every field and refuses an unstable dt before anything is compiled.
-    params = resolve_params(params, state.radius)
+    params = resolve_params(params, state.radius, config.rotation)
     check_range(state, params, config)
+    config.check_params(params)
     stepper = Stepper(advance=lambda s, c, k: advance(s, params, c, k), grow=grow_capacity, n_particles=state.n)
     return run_chunks(state, config, n_steps, chunk, stepper, on_chunk=on_chunk, progress=progress, label=label,
                       stop_when=stop_when)
