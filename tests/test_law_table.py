@@ -151,7 +151,10 @@ def _pair(r1, r2, laws, fricr=0.1, w=50.0, **prm):
         # A stored rolling rotation far beyond the cap: the torque is the cap.
         hist["rolling"] = jnp.asarray([[0.0, 1.0, 0.0]], f64)
         res = evaluate(g, mix, hist, p.dt, laws=laws)
-        return mix, np.asarray(res.torque1[0] + jnp.cross(jnp.asarray([r1, 0, 0], f64), res.force[0])), float(res.fn[0])
+        # The rolling torque alone: the friction force's torque about the centre (lever arm1 to the
+        # contact point) removed.
+        arm = jnp.asarray([1.0, 0.0, 0.0], f64) * g.arm1[0]
+        return mix, np.asarray(res.torque1[0] + jnp.cross(arm, res.force[0])), float(res.fn[0])
 
 
 def test_particle_radius_entry_against_closed_form():

@@ -183,9 +183,11 @@ inline __attribute__((always_inline)) void block_laws(Block<P, Q>& b, int n, con
     const P overlap_p = r1p + r2p - (safe ? dist : P(0));
     b.overlap[k] = overlap_p;
     const bool touch = overlap_p > P(0);
-    // Relative velocity at the contact point: dv - (r1 w1 + r2 w2) x n.
-    const P ax = r1p * b.w1x[k] + r2p * b.w2x[k], ay = r1p * b.w1y[k] + r2p * b.w2y[k],
-            az = r1p * b.w1z[k] + r2p * b.w2z[k];
+    // Lever arms to the contact point in the middle of the overlap (they sum to the centre
+    // distance: angular momentum is conserved); relative velocity there: dv - (a1 w1 + a2 w2) x n.
+    const P a1p = r1p - P(0.5) * overlap_p, a2p = r2p - P(0.5) * overlap_p;
+    const P ax = a1p * b.w1x[k] + a2p * b.w2x[k], ay = a1p * b.w1y[k] + a2p * b.w2y[k],
+            az = a1p * b.w1z[k] + a2p * b.w2z[k];
     const P relx = b.dvx[k] - (ay * nzp - az * nyp), rely = b.dvy[k] - (az * nxp - ax * nzp),
             relz = b.dvz[k] - (ax * nyp - ay * nxp);
     const P reln = relx * nxp + rely * nyp + relz * nzp;
@@ -226,10 +228,11 @@ inline __attribute__((always_inline)) void block_laws(Block<P, Q>& b, int n, con
     xix = slip ? -(ftx + dtc * vtx) / safe_kt : xix;
     xiy = slip ? -(fty + dtc * vty) / safe_kt : xiy;
     xiz = slip ? -(ftz + dtc * vtz) / safe_kt : xiz;
-    // Torque of the tangential force: -(r n) x ft on body 1, -(r2 n) x ft on body 2.
+    // Torque of the tangential force: -(a1 n) x ft on body 1, -(a2 n) x ft on body 2.
     const Q cx = ny * ftz - nz * fty, cy = nz * ftx - nx * ftz, cz = nx * fty - ny * ftx;
-    Q t1x = -r1 * cx, t1y = -r1 * cy, t1z = -r1 * cz;
-    Q t2x = -r2 * cx, t2y = -r2 * cy, t2z = -r2 * cz;
+    const Q a1 = Q(a1p), a2 = Q(a2p);
+    Q t1x = -a1 * cx, t1y = -a1 * cy, t1z = -a1 * cz;
+    Q t2x = -a2 * cx, t2y = -a2 * cy, t2z = -a2 * cz;
     Q thx = Q(0), thy = Q(0), thz = Q(0);
     if (kRolling) {
       // Rolling spring of Ai et al. 2011 (type C), capped at fricr R_roll FN (eq. 10).

@@ -25,8 +25,9 @@ class ContactGeometry:
       overlap_rate: d(d)/dt [m/s], positive while approaching.
       v_t: Tangential relative velocity of 1 w.r.t. 2 at the contact point [m/s], (..., 3).
       w_roll: Tangential part of the relative angular velocity w1 - w2 [rad/s], (..., 3).
-      arm1: Distance from the centre of body 1 to the contact point [m] (its radius).
-      arm2: Same for body 2 [m] (0 for walls: they take no torque here).
+      arm1: Distance from the centre of body 1 to the contact point [m]: r1 - d/2 for two spheres
+        (the point in the middle of the overlap), r1 against a wall.
+      arm2: Same for body 2 [m]: r2 - d/2 (0 for walls: they take no torque here).
     """
 
     normal: jax.Array
@@ -52,16 +53,20 @@ def sphere_sphere(x1, v1, w1, r1, x2, v2, w2, r2) -> ContactGeometry:
     n = jnp.where(safe, dx / dist, jnp.array([0.0, 0.0, 1.0], dx.dtype))
     dist = jnp.where(safe, dist, 0.0)[..., 0]
     overlap = r1 + r2 - dist
+    # The contact point lies in the middle of the overlap: lever arms r - d/2 that sum to the
+    # centre distance, so the friction torques and the moment of the force pair cancel (angular
+    # momentum is conserved exactly).
+    arm1, arm2 = r1 - 0.5 * overlap, r2 - 0.5 * overlap
     dv = v1 - v2
-    rel = dv - jnp.cross(r1[..., None] * w1 + r2[..., None] * w2, n)
+    rel = dv - jnp.cross(arm1[..., None] * w1 + arm2[..., None] * w2, n)
     return ContactGeometry(
         normal=n,
         overlap=overlap,
         overlap_rate=-jnp.sum(dv * n, axis=-1),
         v_t=_tangential(rel, n),
         w_roll=_tangential(w1 - w2, n),
-        arm1=r1,
-        arm2=r2,
+        arm1=arm1,
+        arm2=arm2,
     )
 
 
