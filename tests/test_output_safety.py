@@ -120,3 +120,35 @@ def test_cli_warns_of_lost_grains_and_lists_the_cache(tmp_path, monkeypatch, cap
     np.savez(tmp_path / "cache" / "drop-plug-0.npz", a=np.zeros(3))
     assert main(["cache"]) == 0 and "1 prepared specimen(s)" in capsys.readouterr().out
     assert main(["cache", "--clear"]) == 0 and not os.listdir(tmp_path / "cache")
+
+
+@pytest.mark.parametrize("delay_s", [1.0, 6.0])
+def test_kill_9_leaves_readable_files_and_a_running_manifest(tmp_path, delay_s):
+    """kill -9 at a moment of the run (during start-up, building, the first frames): whatever
+    exists afterwards is readable (trajectory, sidecar, manifest), no summary claims the run
+    finished, and a resume or an overwrite continues from there."""
+    import signal
+    import time
+
+    from jaxdem.io import read_trajectory
+
+    out = tmp_path / "c"
+    cmd = [sys.executable, "-m", "jaxdem.cli", "run", "column", "--quiet", "--set", "n_particles=100",
+           "--set", "max_time=0.05", "--set", "output_interval=0.0005", "--out", str(out)]
+    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    time.sleep(delay_s)
+    p.send_signal(signal.SIGKILL)
+    p.wait()
+    if (out / "trajectory.h5").exists():
+        t = read_trajectory(str(out / "trajectory.h5"))
+        assert t["schema"] and ("time" not in t or len(t["time"]) == len(t["position"]))
+    if (out / "trajectory.xdmf").exists():
+        ET.parse(str(out / "trajectory.xdmf"))
+    if (out / "manifest.json").exists():
+        assert json.load(open(out / "manifest.json"))["status"] in ("running", "finished")
+        finished = json.load(open(out / "manifest.json"))["status"] == "finished"
+        assert (out / "summary.json").exists() == finished
+    again = ["--resume"] if (out / "checkpoint.npz").exists() else (["--overwrite"] if out.exists() else [])
+    r = subprocess.run(cmd + again, cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert json.load(open(out / "manifest.json"))["status"] == "finished"
