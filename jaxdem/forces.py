@@ -59,6 +59,18 @@ def law_dtype(config):
     return jnp.float64 if config.dtype == "float64" else jnp.float32
 
 
+def _bridge_fns(cap, R, V, pq):
+    """(force of a bridge of radius R [m] and volume V [m^3] at a contact's gap, the bridge-intact
+    test for an on-contact entry or None) of the capillary entry `cap`."""
+    def force(g):
+        return cap.force(-g.overlap, R, V, pq.surface_tension, pq.contact_angle)
+
+    def intact(g):
+        return -g.overlap <= _cap.rupture_distance(V, pq.contact_angle)
+
+    return force, intact if cap.on_contact else None
+
+
 def _cast(tree, dtype):
     return jax.tree_util.tree_map(lambda t: t.astype(dtype) if jnp.issubdtype(t.dtype, jnp.floating) else t, tree)
 
@@ -90,14 +102,7 @@ def _pair_laws(config, x, v, w, r, m, i, j, history, params):
     capillary = intact = None
     if cap.force is not None:
         # Pair bridges, eqs. (11)-(13): R = 2 r1 r2 / (r1 + r2), V of both grains.
-        R, V = _cap.capillary_radius(r1q, r2q), _cap.bridge_volume(r1q, r2q, pq.VOL)
-
-        def capillary(g):
-            return cap.force(-g.overlap, R, V, pq.surface_tension, pq.contact_angle)
-
-        if cap.on_contact:
-            def intact(g):
-                return -g.overlap <= _cap.rupture_distance(V, pq.contact_angle)
+        capillary, intact = _bridge_fns(cap, _cap.capillary_radius(r1q, r2q), _cap.bridge_volume(r1q, r2q, pq.VOL), pq)
 
     res = evaluate(_cast(geom, Q), mix, history, pq.dt, laws=laws, capillary_fn=capillary, valid=valid,
                    capillary_intact_fn=intact)
@@ -166,14 +171,7 @@ def _wall_laws(config, x, v, w, r, m, active, wall_p, wall_w, history, walls, pa
     wcap = wintact = None
     if cap.force is not None and laws.entry("capillary_wall").bridges:
         # Sphere-plane bridges: R = 2 r, V of the grain alone (`contact.capillary.capillary_force_wall`).
-        R, V = _cap.wall_capillary_radius(rw), _cap.wall_bridge_volume(rw, pq.VOL)
-
-        def wcap(g):
-            return cap.force(-g.overlap, R, V, pq.surface_tension, pq.contact_angle)
-
-        if cap.on_contact:
-            def wintact(g):
-                return -g.overlap <= _cap.rupture_distance(V, pq.contact_angle)
+        wcap, wintact = _bridge_fns(cap, _cap.wall_capillary_radius(rw), _cap.wall_bridge_volume(rw, pq.VOL), pq)
 
     wres = evaluate(_cast(wg, Q), wmix, history, pq.dt, laws=laws, valid=wvalid, capillary_fn=wcap,
                     capillary_intact_fn=wintact)
