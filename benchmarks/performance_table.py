@@ -75,7 +75,7 @@ def section() -> str:
     early = [d for d in _lines("vs_liggghts_earlier.jsonl") if d["case"].startswith("dry")]
     if early:
         e = early[0]
-        out += ["", f"An earlier run the same evening ({len(e['jaxdem_rounds'])} rounds, "
+        out += ["", f"A second stored run ({len(e['jaxdem_rounds'])} rounds, "
                 f"`vs_liggghts_earlier.jsonl`): jaxdem {_m(e['jaxdem_particle_steps_per_s'])}, LIGGGHTS "
                 f"{_m(e[ranks])}, ratio {e['ratio_jaxdem_over_liggghts']:.2f} (rounds: "
                 + ", ".join(f"{x:.2f}" for x in e["ratio_per_round"]) + "): the machine's state moves both codes "
