@@ -13,21 +13,19 @@ from __future__ import annotations
 import itertools
 import math
 import os
-import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import measure, packing
+from .. import measure
 from ..batch import harmonise, member, shard, shard_count, stack
 from ..contact.capillary import vol_from_saturation
-from ..experiment import (Field, Phase, Run, Trajectories, cached, law_fields, laws_of, nonnegative, positive, switch,
-                          top_view_png)
-from ..simulate import check_range, kinetic_energy, resolve_params, run, translational_kinetic_energy
-from ..state import Status, make_state
+from ..experiment import Field, Phase, Run, Trajectories, law_fields, laws_of, nonnegative, positive, switch, top_view_png
+from ..simulate import check_range, kinetic_energy, resolve_params, translational_kinetic_energy
+from ..state import Status
 from ..transfer import carry_history, reallocate
-from ..walls import make_walls
+from .drop_plug import in_ring, on_plate, prepare_plug, ring_top, specimen_stats
 
 FIELDS = {
     "specimen_diameter": positive(7.0e-3, 14.0e-3, "m", "diameter of the ring that shapes the plug"),
@@ -64,8 +62,6 @@ MAY_CHANGE_ON_RESUME = ("max_time", "rest_ke_per_grain")  # stopping rules, not 
 REDUCED_PLUG = dict(size_scale=1.0, specimen_diameter=5e-3, specimen_height=3e-3, coordination=5.5)
 
 _MAX_CHUNK = 2000  # steps per jitted call of a batch
-_PLUG_KEYS = ("specimen_diameter", "specimen_height", "dry_density", "size_scale", "n_particles", "prep_time")
-_WET_FIELDS = ("VOL", "contact_angle", "surface_tension")
 _DERIVED = ("VOL", "contact_angle", "dt", "time_step_s")  # per case, from the plug
 
 # Flores-Johnson et al. 2016, Table 2 (experiment: mean, sd) and Table 5 (LS-DYNA): pile height at
@@ -88,86 +84,6 @@ def table5_cases(heights_cm=(25.0, 75.0)) -> list[tuple[float, float, float]]:
         out += [(s, 40.0, float(h)) for s in (0.025, 0.05, 0.1, 0.2, 0.3)]
         out += [(0.1, a, float(h)) for a in (10.0, 50.0, 60.0, 80.0)]
     return out
-
-
-def _ring_top(x, r) -> float:
-    return float(x[:, 2].max()) + 4 * float(r.max())
-
-
-def _in_ring(sv, dtype, x, r, top=None, **kw):
-    """State and config of grains at `x` [m] (n, 3), radii `r` [m] (n,), in the ring on the plate
-    (ring length and domain height `top` [m], default `_ring_top`)."""
-    R, top = 0.5 * sv["specimen_diameter"], _ring_top(x, r) if top is None else top
-    walls = make_walls(planes=[dict(point=(0, 0, 0), normal=(0, 0, 1))],
-                       cylinders=[dict(base=(0, 0, 0), axis=(0, 0, 1), radius=R, length=top)])
-    m = 1.1 * R
-    return make_state(x, r, walls=walls, box_lo=(-m, -m, -2 * float(r.max())), box_hi=(m, m, top), dtype=dtype, **kw)
-
-
-def _on_plate(sv, dtype, x, r, top, **kw):
-    """State and config of grains at `x` [m] above the bare plate (no ring), domain up to `top` [m]."""
-    half = 0.5 * sv["plate_size"]
-    walls = make_walls(planes=[dict(point=(0, 0, 0), normal=(0, 0, 1))])
-    return make_state(x, r, walls=walls, box_lo=(-half, -half, -2 * float(r.max())), box_hi=(half, half, top),
-                      dtype=dtype, **kw)
-
-
-def prepare_plug(sv, params, dtype="float32", seed=0, progress=True, cache=True, runner=None, members=1):
-    """The plug settled dry in the ring on the plate: a `State`-like namespace (position [m],
-    radius [m], pairs.i/j, pair_history, info), cached in $JAXDEM_CACHE by every input it depends
-    on (specimen fields, dry physics, seed, dtype; not S, theta or h).
-
-    Dry first: the paper prepares its specimens at a controlled dry density before wetting them;
-    poured with bridges on, grains stick at first touch and the plug stays far looser. `runner`: a
-    `Run` whose memory check the grain count must pass (for `members` cases)."""
-    def compute():
-        R, H = 0.5 * sv["specimen_diameter"], sv["specimen_height"]
-        mean_mass = packing.mean_volume("river_sand", sv["size_scale"]) * float(params.density)
-        n = sv["n_particles"] or int(round(sv["dry_density"] * math.pi * R * R * H / mean_mass))
-        if runner is not None:
-            runner.check_memory(n, members)
-        x, r = packing.loose_column(n, R, "river_sand", seed=seed, scale=sv["size_scale"])
-        state, config = _in_ring(sv, dtype, x, r)
-        p = resolve_params(params, r)
-        steps = int(math.ceil(sv["prep_time"] / float(p.dt))) if sv["prep_time"] > 0 else 0
-        t0 = time.perf_counter()
-        if steps:
-            state, config, _ = run(state, p, config, steps, chunk=5000, progress=progress, label="drop: plug prep")
-        info = {"prep_steps": steps, "prep_wall_time_s": time.perf_counter() - t0, "prep_time_step_s": float(p.dt),
-                "kinetic_energy_after_prep_J": float(kinetic_energy(state, p))}
-        return {"position": np.asarray(state.position), "radius": np.asarray(state.radius),
-                "pair_i": np.asarray(state.pairs.i), "pair_j": np.asarray(state.pairs.j),
-                **{f"hist_{k}": np.asarray(v) for k, v in state.pair_history.items()}}, info
-
-    key = {**{k: sv[k] for k in _PLUG_KEYS}, "seed": seed, "dtype": dtype, "version": 1,
-           "params": {k: v for k, v in params.to_dict().items() if k not in _WET_FIELDS}}
-    a, info = cached("drop-plug", key, compute, cache)
-    return _plug(a["position"], a["radius"], a["pair_i"], a["pair_j"],
-                 {k[5:]: v for k, v in a.items() if k.startswith("hist_")}, info)
-
-
-def _plug(x, r, i, j, hist, info):
-    import types
-
-    return types.SimpleNamespace(position=x, radius=r, n=len(r), pairs=types.SimpleNamespace(i=i, j=j),
-                                 pair_history=hist, info=info)
-
-
-def _specimen_stats(plug, sv):
-    x, r = np.asarray(plug.position, float), np.asarray(plug.radius, float)
-    R = 0.5 * sv["specimen_diameter"]
-    height = measure.column_height(x, r)
-    vol_solid = float(np.sum(4.0 / 3.0 * np.pi * r**3))
-    vol_total = math.pi * R * R * height
-    porosity = 1.0 - vol_solid / vol_total
-    nc_measured = measure.coordination_number(x, r, plug.pairs.i, plug.pairs.j)
-    nc = sv["coordination"] or nc_measured
-    if nc <= 0:
-        raise ValueError("The prepared plug has no contacts (coordination 0): set 'coordination' or a longer 'prep_time'")
-    return {"plug_height_mm": height * 1e3, "porosity": porosity, "void_ratio": porosity / (1.0 - porosity),
-            "coordination_number": nc, "coordination_number_measured": nc_measured,
-            "mean_radius_m": float(r.mean()), "specimen_volume_m3": vol_total, "particle_count": len(r),
-            "dry_mass_g": vol_solid * 2650.0 * 1e3}
 
 
 def _impact_speed(h_cm) -> float:
@@ -214,7 +130,7 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
     if runner.resume:  # everything but what the plug decides, before the plug is prepared or cached
         runner.check_resume(runner.identity([runner.params] * len(cases), cases=cases), derived=_DERIVED)
     plug = prepare_plug(sv, prep_base, dtype, seed, progress, cache=cache, runner=runner, members=len(cases))
-    stats = {**_specimen_stats(plug, sv), "plug_preparation": {**plug.info, "physics_overrides": dict(prep_physics or {})}}
+    stats = {**specimen_stats(plug, sv), "plug_preparation": {**plug.info, "physics_overrides": dict(prep_physics or {})}}
     vols = [vol_from_saturation(s, stats["porosity"], stats["coordination_number"], stats["mean_radius_m"],
                                 stats["specimen_volume_m3"], stats["particle_count"]) for s, _, _ in cases]
     for (s, _, _), v in zip(cases, vols):
@@ -238,12 +154,12 @@ def sweep(out: str, saturations=(0.1,), contact_angles_deg=(40.0,), heights_cm=(
     bonded = sv["bond_time"] > 0
 
     # The domain of each phase, fixed when the phase starts (a resumed run rebuilds the same).
-    geometry = dict(runner.saved["geometry"]) if runner.resume else {"bond": _ring_top(plug.position, plug.radius)}
+    geometry = dict(runner.saved["geometry"]) if runner.resume else {"bond": ring_top(plug.position, plug.radius)}
 
     def make(phase, x, r, **kw):
         if phase == "bond":
-            return _in_ring(sv, dtype, x, r, geometry["bond"], laws=laws_of(sv, capillary=bridges), **wet_kw, **kw)
-        return _on_plate(sv, dtype, x, r, geometry["impact"], **wet_kw, **kw, laws=laws_of(
+            return in_ring(sv, dtype, x, r, geometry["bond"], laws=laws_of(sv, capillary=bridges), **wet_kw, **kw)
+        return on_plate(sv, dtype, x, r, geometry["impact"], **wet_kw, **kw, laws=laws_of(
             sv, capillary=bridges, capillary_wall="sphere_plane" if sv["capillary_walls"] else "none"))
 
     def impact(run_, states, config):
