@@ -88,11 +88,14 @@ class Field:
 
 
 def law_fields(what: str) -> dict[str, Field]:
-    """The scenario fields choosing the rolling entries of the law table (`jaxdem.contact.laws`):
-    `rolling_law` (grain-grain) and `rolling_wall` (grain-wall), for `what` (help text)."""
-    from .contact.laws import ROLLING, ROLLING_WALL
+    """The scenario fields choosing entries of the law table (`jaxdem.contact.laws`):
+    `tangential_law`, `rolling_law` (grain-grain) and `rolling_wall` (grain-wall), for `what`."""
+    from .contact.laws import ROLLING, ROLLING_WALL, TANGENTIAL
 
-    return {"rolling_law": Field("spring", "spring", "-", f"rolling resistance {what}: an entry of the law table "
+    return {"tangential_law": Field("coulomb", "coulomb", "-", "tangential law: an entry of the law table (coulomb: "
+                                    "the Coulomb cap on spring + dashpot; coulomb_dashpot_outside: on the spring "
+                                    "alone, the dashpot added while sticking, as LIGGGHTS)", choices=tuple(TANGENTIAL)),
+            "rolling_law": Field("spring", "spring", "-", f"rolling resistance {what}: an entry of the law table "
                                  f"(spring: Ai et al. 2011 type C; constant: type A; *_lever: fixed lever "
                                  f"rolling_lever [m]; spring_particle_radius: Yade's lever)",
                                  choices=tuple(k for k in ROLLING if k != "none")),
@@ -102,7 +105,8 @@ def law_fields(what: str) -> dict[str, Field]:
 
 def laws_of(sv: dict, **slots) -> dict:
     """The law-table mapping of a run's fields (`law_fields`) plus `slots`, for `make_state(laws=)`."""
-    return {"rolling": sv["rolling_law"], "rolling_wall": sv["rolling_wall"], **slots}
+    return {"tangential": sv["tangential_law"], "rolling": sv["rolling_law"], "rolling_wall": sv["rolling_wall"],
+            **slots}
 
 
 def positive(small, full, unit, help) -> Field:

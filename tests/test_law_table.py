@@ -186,3 +186,53 @@ def test_a_registered_entry_is_one_law_function(monkeypatch):
     mix, t, fn = _pair(r1, r2, lt, w=30.0)
     rr = r1 * r2 / (r1 + r2)
     np.testing.assert_allclose(t, [0.0, -0.1 * rr**2 * fn * 30.0, 0.0], rtol=1e-10, atol=1e-30)
+
+
+def test_dashpot_outside_the_caps_against_closed_forms():
+    """"coulomb_dashpot_outside" / "spring_dashpot_outside" (LIGGGHTS' forms): below the cap both
+    laws give spring + dashpot; when only spring + dashpot exceeds the cap, the default caps the sum
+    and the LIGGGHTS form keeps it (the dashpot on top of a sticking spring); at a capped spring
+    the force is the limit and the spring stores it exactly (the default stores limit + dashpot)."""
+    from jaxdem.contact.rolling import rolling_torque, rolling_torque_dashpot_outside
+    from jaxdem.contact.tangential import tangential_force, tangential_force_dashpot_outside
+
+    with jax.enable_x64(True):
+        f64 = jnp.float64
+        n = jnp.asarray([[0.0, 0.0, 1.0]], f64)
+        kt, meff, tdamp, mu, fn, dt = 100.0, 1e-6, 0.7, 0.5, 1.0, 1e-6
+        dtc = 2 * tdamp * np.sqrt(meff * kt)
+        on = jnp.asarray([True])
+        args = lambda xi, v: (jnp.asarray([[xi, 0.0, 0.0]], f64), jnp.asarray([[v, 0.0, 0.0]], f64), n,
+                              jnp.asarray([fn], f64), kt, meff, tdamp, mu, mu, jnp.zeros(1, f64), dt, on)
+        # Below the cap: identical.
+        a, b = tangential_force(*args(1e-3, 1e-3)), tangential_force_dashpot_outside(*args(1e-3, 1e-3))
+        np.testing.assert_allclose(a[0], b[0], rtol=1e-14)
+        # Spring under the cap, spring + dashpot over it: LIGGGHTS carries the sum.
+        v = 1.5 * mu * fn / dtc
+        xi = 0.2 * mu * fn / kt - v * dt
+        fl, xil, _ = tangential_force_dashpot_outside(*args(xi, v))
+        fd, _, _ = tangential_force(*args(xi, v))
+        assert float(fl[0, 0]) == pytest.approx(-kt * (xi + v * dt) - dtc * v, rel=1e-12)
+        assert abs(float(fl[0, 0])) > mu * fn and abs(float(fd[0, 0])) == pytest.approx(mu * fn, rel=1e-12)
+        # A capped spring: the force is the limit, the spring stores it.
+        fl, xil, slid = tangential_force_dashpot_outside(*args(2 * mu * fn / kt, v))
+        assert abs(float(fl[0, 0])) == pytest.approx(mu * fn, rel=1e-12) and float(slid[0]) == 1.0
+        assert float(xil[0, 0]) == pytest.approx(mu * fn / kt, rel=1e-12)
+        fd, xid, _ = tangential_force(*args(2 * mu * fn / kt, v))
+        assert float(xid[0, 0]) == pytest.approx((mu * fn - dtc * v) / kt, rel=1e-12)
+        # Rolling: the same structure with kr, the rolling damper and the cap fricr R_roll FN.
+        kr, inertia, rdamp, fr, rr = 1e-6, 1e-12, 0.3, 0.1, 1e-4
+        cr = 2 * rdamp * np.sqrt(inertia * kr)
+        rargs = lambda th, w: (jnp.asarray([[th, 0.0, 0.0]], f64), jnp.asarray([[w, 0.0, 0.0]], f64), n,
+                               jnp.asarray([fn], f64), kr, inertia, rdamp, fr, rr, dt, on)
+        mmax = fr * rr * fn
+        w = 1.5 * mmax / cr
+        th = 0.2 * mmax / kr - w * dt
+        ml, _ = rolling_torque_dashpot_outside(*rargs(th, w))
+        md, _ = rolling_torque(*rargs(th, w))
+        assert float(ml[0, 0]) == pytest.approx(-kr * (th + w * dt) - cr * w, rel=1e-12)
+        assert abs(float(md[0, 0])) == pytest.approx(mmax, rel=1e-12)
+        ml, thl = rolling_torque_dashpot_outside(*rargs(2 * mmax / kr, w))
+        assert abs(float(ml[0, 0])) == pytest.approx(mmax, rel=1e-12) and float(thl[0, 0]) == pytest.approx(mmax / kr)
+    lt = L.Laws(tangential="coulomb_dashpot_outside", rolling="spring_dashpot_outside")
+    assert not K.supported(Config(neighbors=_spec(), laws=lt))  # pure JAX: the kernel lists its entries

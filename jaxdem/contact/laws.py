@@ -32,8 +32,8 @@ from typing import Any, Callable, Mapping
 
 from . import capillary as _cap
 from .normal import linear_law
-from .rolling import constant_law, particle_rolling_radius, rolling_radius, spring_law
-from .tangential import coulomb_law
+from .rolling import constant_law, particle_rolling_radius, rolling_radius, spring_dashpot_outside_law, spring_law
+from .tangential import coulomb_dashpot_outside_law, coulomb_law
 
 __all__ = ["NormalLaw", "TangentialLaw", "RollingLaw", "WallRollingLaw", "CapillaryLaw", "WallCapillaryLaw",
            "NORMAL", "TANGENTIAL", "ROLLING", "ROLLING_WALL", "CAPILLARY", "CAPILLARY_WALL", "REGISTRIES",
@@ -129,13 +129,16 @@ class WallCapillaryLaw:
 _ROLL_FIELDS = {"fricr": ("fricr", "rdamp"), "fixed": ("rolling_lever", "rdamp")}
 
 NORMAL: dict[str, NormalLaw] = {"linear": NormalLaw(linear_law)}
-TANGENTIAL: dict[str, TangentialLaw] = {"coulomb": TangentialLaw(coulomb_law)}
+TANGENTIAL: dict[str, TangentialLaw] = {"coulomb": TangentialLaw(coulomb_law),
+                                        "coulomb_dashpot_outside": TangentialLaw(coulomb_dashpot_outside_law)}
 ROLLING: dict[str, RollingLaw] = {
     "spring": RollingLaw(spring_law, "fricr", kind="spring", fields=_ROLL_FIELDS["fricr"]),
     "constant": RollingLaw(constant_law, "fricr", kind="constant", fields=("fricr",)),
     "spring_lever": RollingLaw(spring_law, "fixed", kind="spring", fields=_ROLL_FIELDS["fixed"]),
     "constant_lever": RollingLaw(constant_law, "fixed", kind="constant", fields=("rolling_lever",)),
     "spring_particle_radius": RollingLaw(spring_law, "fricr", radius=particle_rolling_radius, kind="spring",
+                                         fields=_ROLL_FIELDS["fricr"]),
+    "spring_dashpot_outside": RollingLaw(spring_dashpot_outside_law, "fricr", kind="spring",
                                          fields=_ROLL_FIELDS["fricr"]),
     "none": RollingLaw(None, "fricr", kind="none"),
 }
@@ -164,12 +167,15 @@ class Laws:
 
     Attributes:
       normal: `NORMAL` entry ("linear": linear spring-dashpot, eqs. 3, 4, 7, 8).
-      tangential: `TANGENTIAL` entry ("coulomb": spring, dashpot, static/dynamic Coulomb cap, eqs. 6, 9).
+      tangential: `TANGENTIAL` entry ("coulomb": spring, dashpot, static/dynamic Coulomb cap on
+        both, eqs. 6, 9; "coulomb_dashpot_outside": the cap on the spring alone, the dashpot added
+        while sticking, as LIGGGHTS).
       rolling: `ROLLING` entry: "spring" (default; Ai et al. 2011 type C, Mr = fricr R_roll FN),
         "constant" (type A with a no-reversal limiter), "spring_lever" / "constant_lever" (the
         same with a fixed lever, Mr = rolling_lever FN), "spring_particle_radius" (type C with
         R_roll = min(r1, r2), Yade's lever, instead of the reduced radius r1 r2 / (r1 + r2) of
-        LIGGGHTS), "none" (slot off).
+        LIGGGHTS), "spring_dashpot_outside" (type C with the cap on the spring alone and the damper
+        only below it, as LIGGGHTS' rolling_epsd), "none" (slot off).
       rolling_wall: `ROLLING_WALL` entry: "same" (default; grain-grain coefficient or lever with
         R_roll = r_p) or "own" (Mr = fricr_wall r_p FN).
       capillary: `CAPILLARY` entry: "none" (default), "lsdyna" (eq. 11 acting by distance, as

@@ -22,7 +22,8 @@ import jax.numpy as jnp
 
 from .tangential import _e, _norm, rotate_to_tangent_plane
 
-__all__ = ["rolling_radius", "particle_rolling_radius", "rolling_stiffness", "rolling_torque", "rolling_torque_constant", "spring_law",
+__all__ = ["rolling_radius", "particle_rolling_radius", "rolling_stiffness", "rolling_torque", "rolling_torque_constant",
+           "rolling_torque_dashpot_outside", "spring_dashpot_outside_law", "spring_law",
            "constant_law"]
 
 
@@ -116,3 +117,30 @@ def constant_law(spring, geom, mix, fn, dt, in_contact):
     m = rolling_torque_constant(geom.w_roll, fn, mix.inertia_spin, mix.rolling_coefficient, mix.r_roll, dt,
                                 in_contact)
     return m, jnp.zeros_like(spring)
+
+
+def rolling_torque_dashpot_outside(spring, w_roll, normal, fn, kr, inertia_roll, rdamp, fricr, r_roll, dt,
+                                   in_contact):
+    """Rolling torque on body 1 [N m] with the cap on the rolling spring alone and the damper added
+    only below full mobilisation (Ai et al. 2011 type C as LIGGGHTS' rolling_epsd writes it):
+    Mk = -kr theta capped at fricr R_roll FN (the spring then stores the limit); below the cap
+    M = Mk - Cr w_roll. Arguments and returns as `rolling_torque`."""
+    theta = rotate_to_tangent_plane(spring, normal) + w_roll * dt
+    cr = 2.0 * rdamp * jnp.sqrt(inertia_roll * kr)
+    m_spring = -_e(kr) * theta
+    mag = _norm(m_spring)[..., 0]
+    m_max = fricr * r_roll * fn
+    full = mag > m_max
+    m_cap = m_spring * _e(m_max / mag)
+    safe_kr = jnp.where(kr > 0, kr, 1.0)
+    theta = jnp.where(_e(full), -m_cap / _e(safe_kr), theta)
+    m = jnp.where(_e(full), m_cap, m_spring - _e(cr) * w_roll)
+    theta = jnp.where(_e(in_contact & (kr > 0)), theta, 0.0)
+    m = jnp.where(_e(in_contact), m, 0.0)
+    return m, theta
+
+
+def spring_dashpot_outside_law(spring, geom, mix, fn, dt, in_contact):
+    """The "rolling" slot with `rolling_torque_dashpot_outside` (type C, LIGGGHTS' form)."""
+    return rolling_torque_dashpot_outside(spring, geom.w_roll, geom.normal, fn, mix.kr, mix.inertia_roll, mix.rdamp,
+                                          mix.rolling_coefficient, mix.r_roll, dt, in_contact)

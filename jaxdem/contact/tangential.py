@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-__all__ = ["rotate_to_tangent_plane", "tangential_force", "coulomb_law"]
+__all__ = ["rotate_to_tangent_plane", "tangential_force", "tangential_force_dashpot_outside", "coulomb_law",
+           "coulomb_dashpot_outside_law"]
 
 _TINY = 1e-30
 
@@ -82,3 +83,35 @@ def coulomb_law(spring, sliding, geom, mix, fn, dt, in_contact):
     spring [m] (..., 3), sliding flag (...), `ContactGeometry`, `ContactMix`, FN [N], dt [s], mask."""
     return tangential_force(spring, geom.v_t, geom.normal, fn, mix.kt, mix.meff, mix.tdamp, mix.mu_static,
                             mix.mu_dynamic, sliding, dt, in_contact)
+
+
+def tangential_force_dashpot_outside(spring, v_t, normal, fn, kt, meff, tdamp, mu_static, mu_dynamic, sliding, dt,
+                                     in_contact):
+    """Tangential force on body 1 [N] with the Coulomb cap on the spring alone, the dashpot added
+    while sticking (the form of LIGGGHTS' tangential_history model).
+
+    The spring force Fs = -Kt xi is capped at the Coulomb limit (static/dynamic as in
+    `tangential_force`; the spring then stores exactly the limit, xi = -F/Kt); while it is under
+    the limit the force is Fs - Dt v_t, so a sticking contact can carry more than the limit for as
+    long as it moves. Arguments and returns as `tangential_force`.
+    """
+    xi = rotate_to_tangent_plane(spring, normal) + v_t * dt
+    dtc = 2.0 * tdamp * jnp.sqrt(meff * kt)
+    f_spring = -_e(kt) * xi
+    mag = _norm(f_spring)[..., 0]
+    limit_now = jnp.where(sliding > 0.5, mu_dynamic, jnp.maximum(mu_static, mu_dynamic)) * fn
+    slip = mag > limit_now
+    f_cap = f_spring * _e(mu_dynamic * fn / mag)
+    safe_kt = jnp.where(kt > 0, kt, 1.0)
+    xi = jnp.where(_e(slip), -f_cap / _e(safe_kt), xi)
+    f = jnp.where(_e(slip), f_cap, f_spring - _e(dtc) * v_t)
+    xi = jnp.where(_e(in_contact), xi, 0.0)
+    f = jnp.where(_e(in_contact), f, 0.0)
+    new_sliding = jnp.where(in_contact & slip, 1.0, 0.0).astype(f.dtype)
+    return f, xi, new_sliding
+
+
+def coulomb_dashpot_outside_law(spring, sliding, geom, mix, fn, dt, in_contact):
+    """The "tangential" slot with `tangential_force_dashpot_outside` (LIGGGHTS' form)."""
+    return tangential_force_dashpot_outside(spring, geom.v_t, geom.normal, fn, mix.kt, mix.meff, mix.tdamp,
+                                            mix.mu_static, mix.mu_dynamic, sliding, dt, in_contact)
