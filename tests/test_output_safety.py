@@ -122,7 +122,8 @@ def test_cli_warns_of_lost_grains_and_lists_the_cache(tmp_path, monkeypatch, cap
     assert main(["cache", "--clear"]) == 0 and not os.listdir(tmp_path / "cache")
 
 
-@pytest.mark.parametrize("delay_s", [1.0, pytest.param(6.0, marks=pytest.mark.slow)])  # slow: the suite's time budget
+@pytest.mark.slow  # two CLI runs per case: the default suite's time budget
+@pytest.mark.parametrize("delay_s", [1.0, 6.0])
 def test_kill_9_leaves_readable_files_and_a_running_manifest(tmp_path, delay_s):
     """kill -9 at a moment of the run (during start-up, building, the first frames): whatever
     exists afterwards is readable (trajectory, sidecar, manifest), no summary claims the run
