@@ -31,7 +31,7 @@ from . import checkpoint as _checkpoint
 from .params import PARAM_UNITS, make_params
 
 __all__ = ["Field", "positive", "nonnegative", "switch", "parse_sets", "resolve_inputs", "Run", "Phase", "cache_path",
-           "cached", "cache_root", "cache_entries", "Trajectories", "RUN_FILES", "estimate_memory", "figure", "side_view_png", "top_view_png"]
+           "cached", "cache_root", "cache_entries", "Trajectories", "RUN_FILES", "estimate_memory", "check_memory", "figure", "side_view_png", "top_view_png"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -235,6 +235,17 @@ def estimate_memory(n_grains: int, dtype: str, members: int = 1) -> float:
     return _MEMORY_FIXED + members * n_grains * _MEMORY_PER_GRAIN[dtype != "float32"]
 
 
+def check_memory(n_grains: int, dtype: str, members: int = 1) -> None:
+    """Refuse (`ValueError` naming 'n_particles') a run of `members` x `n_grains` grains whose
+    estimated memory (`estimate_memory`) exceeds this machine's."""
+    need, have = estimate_memory(n_grains, dtype, members), machine_memory()
+    if have and need > have:
+        raise ValueError(f"Scenario field 'n_particles': {n_grains:,} grains x {members} member(s) need about "
+                         f"{need / 2**30:.3g} GiB ({_MEMORY_FIXED / 2**30:.2g} GiB + "
+                         f"{_MEMORY_PER_GRAIN[dtype != 'float32'] / 1024:.0f} kiB per grain, measured on the "
+                         f"settled column), more than this machine's {have / 2**30:.3g} GiB")
+
+
 def machine_memory() -> float:
     """Total memory of this machine [bytes] (0 if unknown)."""
     try:
@@ -339,7 +350,7 @@ class Run:
             _check_out(out, resume, overwrite)
         self.scale, self.seed, self.dtype, self.progress, self.resume = scale, int(seed), dtype, progress, resume
         self.may_change = tuple(may_change)
-        self.sv, self.params, self.physics = resolve_inputs(fields, scale, dict(overrides or {}), dtype)
+        self.sv, self.params, _ = resolve_inputs(fields, scale, dict(overrides or {}), dtype)
         self.checkpoint_path = None if out is None else os.path.join(out, "checkpoint.npz")
         self.saved = None
         if resume:
@@ -387,13 +398,8 @@ class Run:
         return summary
 
     def check_memory(self, n_grains: int, members: int = 1) -> None:
-        """Refuse a run whose estimated memory exceeds this machine's (`estimate_memory`)."""
-        need, have = estimate_memory(n_grains, self.dtype, members), machine_memory()
-        if have and need > have:
-            raise ValueError(f"Scenario field 'n_particles': {n_grains:,} grains x {members} member(s) need about "
-                             f"{need / 2**30:.3g} GiB ({_MEMORY_FIXED / 2**30:.2g} GiB + "
-                             f"{_MEMORY_PER_GRAIN[self.dtype != 'float32'] / 1024:.0f} kiB per grain, measured on the "
-                             f"settled column), more than this machine's {have / 2**30:.3g} GiB")
+        """Refuse a run whose estimated memory exceeds this machine's (`check_memory`)."""
+        check_memory(n_grains, self.dtype, members)
 
     def path(self, name: str) -> str:
         return os.path.join(self.out, name)
@@ -447,14 +453,10 @@ class Run:
             drop = lambda d: {k: v for k, v in d.items() if k not in derived} if isinstance(d, dict) else d
             strip = lambda ident: {k: ([drop(q) for q in v] if k == "params" and isinstance(v, list) else
                                        drop(v) if k == "params" else v) for k, v in ident.items() if k not in derived}
-            expected = strip(expected)
+            expected, saved_all = strip(expected), strip(self.saved)
+        else:
             saved_all = self.saved
-            self.saved = strip(saved_all)
-            try:
-                return self.check_resume(expected)
-            finally:
-                self.saved = saved_all
-        saved = {k: self.saved.get(k) for k in expected}
+        saved = {k: saved_all.get(k) for k in expected}
         if isinstance(saved.get("scenario"), dict):
             scen = {k: self.fields[k].default(self.scale) for k in expected.get("scenario", {})
                     if k in self.fields and k not in saved["scenario"]}

@@ -28,7 +28,7 @@ import numpy as np
 from .. import fem, hopkinson, measure, packing, shpb_analysis
 from ..contact.capillary import vol_from_saturation
 from ..coupling import CoupledState, grow_coupled, make_coupling
-from ..experiment import Field, Run, Trajectories, cached, nonnegative, positive
+from ..experiment import Field, Run, Trajectories, cached, check_memory, nonnegative, positive
 from ..loop import Stepper, run_chunks
 from ..params import MATERIALS
 from ..simulate import grow_capacity, kinetic_energy, resolve_params, run
@@ -88,7 +88,7 @@ def _prepare_specimen(sv, params, dtype, seed, progress):
     Rc = R * math.cos(math.pi / sv["tube_circ"])  # the sleeve's inner polygon: grains inside its incircle
     n = sv["n_particles"] or packing.estimate_count(math.pi * Rc * Rc * L, "quikrete_1961",
                                                     packing_fraction=sv["packing_fraction"], scale=sv["size_scale"])
-    Run("shpb", {}, None, dtype=dtype).check_memory(n)
+    check_memory(n, dtype)
     x, r = packing.loose_column(n, Rc, "quikrete_1961", seed=seed, scale=sv["size_scale"])
     rmax = float(r.max())
     top = float((x[:, 2] + r).max()) + 0.05 * rmax
