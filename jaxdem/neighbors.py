@@ -158,8 +158,9 @@ def _allocate_candidates(shifted, spec: NeighborSpec, extra: int):
     fns = _neighbor_fns(key)
     cell_fns, cps, size, cutoff = _cell_fns(key, bool(jax.config.jax_enable_x64))
     N = shifted.shape[0]
+    update = fns.update
     if cell_fns is None:
-        C, width = None, N * N
+        C, width, update = None, max(1, N * (N - 1) // 2), _all_pairs_fn(cutoff)
     else:
         x = np.asarray(shifted)
         dt = np.dtype(jnp.promote_types(x.dtype, size.dtype))  # as jnp divides them
@@ -169,12 +170,37 @@ def _allocate_candidates(shifted, spec: NeighborSpec, extra: int):
     template = partition.NeighborList(
         jnp.full((2, width), N, jnp.int32), jnp.full_like(shifted, jnp.inf),
         partition.PartitionError(jnp.zeros((), jnp.uint8)), C, width, partition.OrderedSparse,
-        cutoff, cell_fns, fns.update)
+        cutoff, cell_fns, update)
     nl = _update_candidates(template, shifted)
     idx = np.asarray(nl.idx)
     occupancy = int(np.sum(idx[0] < N))
     M = max(0, min(int(occupancy * 1.25 + N * extra), width, N * (N - 1) // 2))
     return nl.set(idx=jnp.asarray(idx[:, :M]), max_occupancy=M)
+
+
+@functools.lru_cache(maxsize=64)
+def _all_pairs_fn(cutoff: float):
+    """The candidate update for a box too small for a cell list: every pair (i < j) closer than
+    `cutoff` [m], as jax-md's all-pairs branch finds them, with int32 indices throughout (jax-md's
+    own branch scatters int64 indices into an int32 buffer under 64-bit JAX, which JAX deprecates).
+    Cached per cutoff so that the function, a static field of the list, keeps one identity."""
+    from jax_md import partition
+
+    def update(position, neighbors, **kwargs):
+        N = position.shape[0]
+        M = neighbors.idx.shape[1]
+        i, j = (jnp.asarray(a, jnp.int32) for a in np.triu_indices(N, 1))
+        d = position[i] - position[j]
+        within = jnp.sum(d * d, axis=-1) < jnp.asarray(cutoff, position.dtype) ** 2
+        rank = jnp.cumsum(within.astype(jnp.int32)) - 1
+        slot = jnp.where(within, rank, M)  # beyond the buffer: dropped
+        idx = jnp.full((2, M), N, jnp.int32)
+        idx = idx.at[0, slot].set(i, mode="drop").at[1, slot].set(j, mode="drop")
+        count = rank[-1] + 1 if i.shape[0] else jnp.zeros((), jnp.int32)
+        error = neighbors.error.update(partition.PEC.NEIGHBOR_LIST_OVERFLOW, count > M)
+        return neighbors.set(idx=idx, reference_position=position, error=error)
+
+    return update
 
 
 @jax.jit

@@ -70,6 +70,36 @@ def test_candidate_allocation_equals_jax_md_allocate(case):
         assert bool(neighbors._neighbor_fns(neighbors._fns_key(spec)).allocate(xs).did_buffer_overflow)
 
 
+def test_all_pairs_candidates_in_float64_raise_no_dtype_warning():
+    """A box under 3 cells (all pairs) under 64-bit JAX: the candidates equal the brute-force set
+    within jax-md's cutoff, overflow is flagged when the buffer is short, and no int64 -> int32
+    scatter warning (which JAX deprecates towards an error) is raised."""
+    import warnings
+
+    x64 = bool(jax.config.jax_enable_x64)
+    jax.config.update("jax_enable_x64", True)
+    try:
+        rng = np.random.default_rng(5)
+        x = rng.uniform(0, 1e-3, (30, 3))
+        r = 2e-4
+        spec = neighbors.NeighborSpec(box_lo=(-1e-4,) * 3, box_hi=(1.1e-3,) * 3, r_max=r, interaction_range=0.0,
+                                      skin=0.25 * r, pair_capacity=0)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", FutureWarning)
+            xs = neighbors._shifted(jnp.asarray(x), jnp.ones(len(x), bool), spec)
+            got = neighbors._allocate_candidates(xs, spec, 0)
+            cutoff = neighbors._jaxmd_cutoff_and_box(spec, True)[0]
+            d2 = np.sum((np.asarray(xs)[:, None] - np.asarray(xs)[None]) ** 2, axis=-1)
+            want = {(j, i) for i in range(len(x)) for j in range(i) if d2[i, j] < cutoff**2}
+            pairs = {tuple(p) for p in np.asarray(got.idx).T.tolist() if p[0] < len(x)}
+            assert pairs == want and len(want) > 10 and not bool(got.did_buffer_overflow)
+            short = got.set(idx=got.idx[:, : len(want) - 1], max_occupancy=len(want) - 1)
+            again = neighbors._update_candidates(short.set(reference_position=jnp.full_like(xs, jnp.inf)), xs)
+            assert bool(again.did_buffer_overflow)
+    finally:
+        jax.config.update("jax_enable_x64", x64)
+
+
 @pytest.mark.slow  # default-suite budget; test_pair_list_matches_brute_force stays in the default set
 def test_rebuilt_list_matches_brute_force_after_motion():
     from jaxdem.scenarios import column
