@@ -13,7 +13,7 @@ speeds of the same columns together), `grid` (baseline: grid search with the rea
 simulation budget).
 `--fix frics=1.5` holds other Params values fixed during every lift (here the wall's static limit;
 the columns are prepared at the defaults either way).
-Scale: `jaxdem.scenarios.slump_calibration.CALIBRATION_SCALE` (see calibration/README.md for what is scaled).
+Scale: `jaxdem.scenarios.slump_calibration.CALIBRATION_SCALES` (`--scale`; calibration/README.md says what is scaled).
 """
 
 from __future__ import annotations
@@ -193,6 +193,13 @@ def main(argv=None):
     ap.add_argument("--fix", default=None,
                     help="other Params values held fixed during every lift, e.g. frics=1.5 (the static wall limit; "
                          "default: the paper's Table 3). The columns are prepared at the defaults either way")
+    ap.add_argument("--scale", default="mid", choices=("mid", "reduced"),
+                    help="mid: the paper's tube, grains x 2 (default); reduced: tube and fill halved as well (the "
+                         "stored fits)")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                    help="a slump scenario field for the preparation and every lift, e.g. rolling_wall=same "
+                         "(repeatable; the stored fits name the earlier wall reading: rolling_wall=same, "
+                         "wall_sliding=static_dynamic)")
     a = ap.parse_args(argv)
     _load()
     if a.settle_ms is None:
@@ -229,23 +236,36 @@ def main(argv=None):
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"--lift-speeds: {v} [m/s] must be > 0")
     fixed = parse_fixed(a.fix) if a.fix else {}
-    prep = slump.prepare_columns(seeds=seeds, progress=False, settle_s=a.settle_ms * 1e-3, **slump.CALIBRATION_SCALE)
+    laws = {}
+    for item in a.set:
+        k, sep, v = item.partition("=")
+        if not sep or k.strip() not in ("tangential_law", "rolling_law", "rolling_wall", "wall_sliding"):
+            raise ValueError(f"--set {item!r}: expected NAME=VALUE with NAME one of tangential_law, rolling_law, "
+                             f"rolling_wall, wall_sliding (physical values: --fix)")
+        laws[k.strip()] = v.strip()
+    base_scale, base = slump.CALIBRATION_SCALES[a.scale]
+    prep = slump.prepare_columns(seeds=seeds, scale=base_scale, progress=False, settle_s=a.settle_ms * 1e-3,
+                                 **{**base, **laws})
     prep_s = time.perf_counter() - clock
-    model = slump.SlumpEnsemble(prep, fixed=fixed)
+    cache = os.path.join(a.out, "evaluations")  # every member run: a rerun of the command replays them
+    model = slump.SlumpEnsemble(prep, fixed=fixed, progress=True, cache=cache)
     target, sigma = targets(prep.sv)
     if speeds:
         # One model per speed on the same columns (common random numbers across speeds).
         model = cal.StackedModel([slump.SlumpEnsemble(prep.with_lift(lift_speed=v, settle_s=a.settle_ms * 1e-3),
-                                                      fixed=fixed)
+                                                      fixed=fixed, progress=True, cache=cache)
                                   for v in speeds])
         sigma = {f"{k}@{v:g}m/s": sigma[k] for v in speeds for k in sigma}
         target = {f"{k}@{v:g}m/s": target[k] for v in speeds for k in target}
-    scale = {"name": "calibration (reduced)", "overrides": slump.CALIBRATION_SCALE, **prep.describe(),
+    scaled = {"reduced": "tube 14->7 mm, fill 8->4 mm, grain diameters x2, E 70 GPa -> 70 MPa, lift 0.05 -> 0.1 m/s; "
+                         "H target 7.0 mm -> 7.0/8.0 x fill = 3.5 mm, angle target 21.3 +- 0.9 deg kept; ",
+              "mid": "the paper's tube and fill, grain diameters x2, E 70 GPa -> 70 MPa, lift 0.1 m/s; "
+                     "targets H 7.0 mm, angle 21.3 +- 0.9 deg; "}[a.scale]
+    scale = {"name": {"reduced": "calibration (reduced)", "mid": "mid"}[a.scale], "overrides": base, **prep.describe(),
              "preparation_wall_time_s": prep_s, "machine": "2-core CPU (shared)", "dtype": "float64",
-             "scaled": "tube 14->7 mm, fill 8->4 mm, grain diameters x2, E 70 GPa -> 70 MPa, lift 0.05 -> 0.1 m/s; "
-                       "H target 7.0 mm -> 7.0/8.0 x fill = 3.5 mm, angle target 21.3 +- 0.9 deg kept; "
-                       f"measured {a.settle_ms:g} ms after the tube has cleared the pile"
-                       + (f"; lifted with {fixed} (columns prepared at the defaults)" if fixed else ""),
+             "scaled": scaled + f"measured {a.settle_ms:g} ms after the tube has cleared the pile"
+                       + (f"; lifted with {fixed} (columns prepared at the defaults)" if fixed else "")
+                       + (f"; laws {laws}" if laws else ""),
              "fixed_during_lift": fixed}
     print(f"[prepare] {prep.describe()['grains_per_seed']} grains, {prep.n_steps} lift steps, {prep_s:.0f} s",
           file=sys.stderr)

@@ -502,6 +502,20 @@ class Prepared:
 
         self.states, self.config = grow_batched(self.states, self.config, factor)
 
+    def describe(self) -> dict:
+        """JSON-ready facts that identify these members (subclasses add their set-up)."""
+        return {"n_members": self.n_members, "n_steps": self.n_steps, "base_parameters": self.params.to_dict()}
+
+    def fingerprint(self) -> str:
+        """A digest of the members' initial states and `describe()`: equal only for the same
+        preparation (the key of `Ensemble`'s evaluation cache)."""
+        import hashlib
+
+        h = hashlib.sha256(json.dumps(self.describe(), sort_keys=True, default=str).encode())
+        for name in ("position", "velocity", "angular_velocity", "radius", "active"):
+            h.update(np.ascontiguousarray(np.asarray(getattr(self.states, name))).tobytes())
+        return h.hexdigest()
+
 
 class Ensemble:
     """A calibration model: theta -> per-member outputs after `prepared.n_steps` steps.
@@ -513,12 +527,22 @@ class Ensemble:
       hard: Optional host function State -> dict of non-differentiable measures, kept for the
         last evaluation in `last_hard`.
 
-    Counts every member run in `simulations`. A member whose run overflows the shared capacity
-    is re-run from its start after the capacity has grown.
+      cache: Optional folder: every member's outputs (and hard measures) at a parameter value are
+        written there as one JSON file, keyed by the preparation's fingerprint, the fixed values
+        and theta; an evaluation found there is read instead of run. A fit that was interrupted
+        and is started again with the same arguments replays its finished evaluations exactly
+        (and the same point is never run twice, so it cannot differ by the seed noise of a
+        regrown neighbour capacity). States of cached members are not kept (`last_states`).
+      progress: One line per member run (stderr).
+
+    Counts every member run in `simulations` (cached ones included: the fit's budget is the
+    same whether or not it was resumed) and the runs read from the cache in `cache_hits`. A
+    member whose run overflows the shared capacity is re-run from its start after the capacity
+    has grown.
     """
 
     def __init__(self, prepared: Prepared, observe: Callable, names=("fricr", "fricd"), fixed: dict | None = None,
-                 hard: Callable | None = None, progress: bool = False):
+                 hard: Callable | None = None, progress: bool = False, cache: str | None = None):
         self.prepared = prepared
         self.observe = observe
         self.names = tuple(names)
@@ -526,7 +550,48 @@ class Ensemble:
         self.hard = hard
         self.progress = progress
         self.simulations = 0
+        self.cache_hits = 0
         self.last_hard, self.last_states = [], []
+        self.cache = cache
+        self._fingerprint = None
+        if cache is not None:
+            os.makedirs(cache, exist_ok=True)
+
+    def _cache_path(self, theta, k: int) -> str:
+        import hashlib
+
+        if self._fingerprint is None:
+            self._fingerprint = self.prepared.fingerprint()
+        key = json.dumps({"prepared": self._fingerprint, "fixed": {n: float(v) for n, v in sorted(self.fixed.items())},
+                          "theta": {n: float(v).hex() for n, v in zip(self.names, np.asarray(theta, float))},
+                          "member": int(k)}, sort_keys=True)
+        return os.path.join(self.cache, hashlib.sha256(key.encode()).hexdigest()[:32] + ".json")
+
+    def _member_outputs(self, theta, k: int):
+        """(outputs (K,), hard measures or None, final state or None) of member k at theta."""
+        path = self._cache_path(theta, k) if self.cache is not None else None
+        if path is not None and os.path.exists(path):
+            with open(path) as f:
+                d = json.load(f)
+            self.cache_hits += 1
+            return np.asarray(d["outputs"], float), d.get("hard"), None
+        t0 = time.perf_counter()
+        s = self.run_member(theta, k)
+        y = np.asarray(self.observe(s))
+        hard = self.hard(s) if self.hard is not None else None
+        if self.progress:
+            vals = {n: round(float(v), 5) for n, v in zip(self.names, np.asarray(theta, float))}
+            print(f"[evaluate] member {k} at {vals}: outputs {np.round(y, 4).tolist()} "
+                  f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
+        if path is not None:
+            record = {"theta": dict(zip(self.names, np.asarray(theta, float).tolist())), "member": int(k),
+                      "fixed": self.fixed, "outputs": y.tolist(), "hard": hard,
+                      "wall_time_s": time.perf_counter() - t0}
+            tmp = path + ".tmp"
+            with open(tmp, "w") as f:
+                json.dump(record, f, default=float)
+            os.replace(tmp, path)
+        return y, hard, s
 
     @property
     def n_members(self) -> int:
@@ -555,6 +620,16 @@ class Ensemble:
         """Per-member outputs (M, K) at the end. With `chunk`, `last_horizon_outputs` (M, chunks,
         K) keeps the outputs after every chunk."""
         ys, self.last_hard, self.last_states, horizons = [], [], [], []
+        if chunk is None:
+            for k in range(self.n_members):
+                y, hard, s = self._member_outputs(theta, k)
+                self.simulations += 1
+                ys.append(y)
+                if self.hard is not None:
+                    self.last_hard.append(hard)
+                if s is not None:
+                    self.last_states.append(s)
+            return np.stack(ys)
         for k in range(self.n_members):
             hz = []
             s = self.run_member(theta, k, chunk, on_chunk=(lambda s_: hz.append(np.asarray(self.observe(s_))))

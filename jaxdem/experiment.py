@@ -89,8 +89,9 @@ class Field:
 
 def law_fields(what: str) -> dict[str, Field]:
     """The scenario fields choosing entries of the law table (`jaxdem.contact.laws`):
-    `tangential_law`, `rolling_law` (grain-grain) and `rolling_wall` (grain-wall), for `what`."""
-    from .contact.laws import ROLLING, ROLLING_WALL, TANGENTIAL
+    `tangential_law`, `rolling_law` (grain-grain), `rolling_wall` and `wall_sliding` (grain-wall),
+    for `what`."""
+    from .contact.laws import ROLLING, ROLLING_WALL, TANGENTIAL, WALL_SLIDING
 
     return {"tangential_law": Field("coulomb", "coulomb", "-", "tangential law: an entry of the law table (coulomb: "
                                     "the Coulomb cap on spring + dashpot; coulomb_dashpot_outside: on the spring "
@@ -99,14 +100,18 @@ def law_fields(what: str) -> dict[str, Field]:
                                  f"(spring: Ai et al. 2011 type C; constant: type A; *_lever: fixed lever "
                                  f"rolling_lever [m]; spring_particle_radius: Yade's lever)",
                                  choices=tuple(k for k in ROLLING if k != "none")),
-            "rolling_wall": Field("same", "same", "-", "grain-wall rolling resistance: 'same' as grain-grain or "
-                                  "'own' (coefficient fricr_wall)", choices=tuple(ROLLING_WALL))}
+            "rolling_wall": Field("fricd", "fricd", "-", "grain-wall rolling resistance: 'fricd' (Mr = fricd r_p FN, "
+                                  "LS-DYNA's surface-coupling FRICD), 'same' as grain-grain or 'own' (coefficient "
+                                  "fricr_wall)", choices=tuple(ROLLING_WALL)),
+            "wall_sliding": Field("frics", "frics", "-", "grain-wall sliding: 'frics' (Coulomb at frics) or "
+                                  "'static_dynamic' (stick up to frics, slide at fricd; with rolling_wall=same: the "
+                                  "earlier reading of the paper's wall)", choices=tuple(WALL_SLIDING))}
 
 
 def laws_of(sv: dict, **slots) -> dict:
     """The law-table mapping of a run's fields (`law_fields`) plus `slots`, for `make_state(laws=)`."""
     return {"tangential": sv["tangential_law"], "rolling": sv["rolling_law"], "rolling_wall": sv["rolling_wall"],
-            **slots}
+            "wall_sliding": sv["wall_sliding"], **slots}
 
 
 def positive(small, full, unit, help) -> Field:

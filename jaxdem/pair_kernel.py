@@ -32,7 +32,8 @@ KERNEL_ENTRIES = {
     "normal": ("linear",),
     "tangential": ("coulomb",),
     "rolling": ("spring", "spring_lever"),
-    "rolling_wall": ("same", "own"),
+    "rolling_wall": ("fricd", "same", "own"),
+    "wall_sliding": ("frics", "static_dynamic"),
     "capillary": ("none", "lsdyna"),
     "capillary_wall": ("none",),
 }
@@ -152,8 +153,10 @@ def pair_forces(x, v, w, r, m, i, j, ht, hr, hs, params, *, laws, reference):
     return _pair(_pair_flags(laws), reference, x, v, w, r, m, i, j, ht, hr, hs, params)
 
 
-#: Order of the wall kernel's scalar parameter vector (the enum `WallPrm` in pair_forces.cc); its
-#: wall rolling coefficient is fricr_wall under the entry rolling_wall "own", fricr under "same".
+#: Order of the wall kernel's scalar parameter vector (the enum `WallPrm` in pair_forces.cc). The
+#: table fills the coefficient slots: the sliding coefficient ("fricd" slot) is the "wall_sliding"
+#: entry's field, the wall rolling coefficient ("fricr_wall" slot) the "rolling_wall" entry's field
+#: (fricd, fricr_wall) or fricr under "same".
 WALL_PRM_FIELDS = ("bulk_modulus", "NORMK", "SHEARK", "NDAMP", "TDAMP", "frics", "fricd", "fricr_wall", "rdamp",
                    "dt", "rolling_lever")
 
@@ -165,21 +168,24 @@ def supported_walls(config, walls) -> bool:
     return supported(config)
 
 
-def _wall_flags(laws) -> tuple[bool, bool, bool]:
-    """(rolling slot on, the wall's own coefficient fricr_wall, fixed lever on walls) of the table."""
+def _wall_flags(laws) -> tuple[bool, str, str, bool]:
+    """(rolling slot on, the wall rolling coefficient's field, the sliding coefficient's field, fixed
+    lever on walls) of the table."""
     own = laws.entry("rolling_wall").own
-    return (laws.rolling_on, own, laws.entry("rolling").lever == "fixed" and not own)
+    roll = laws.entry("rolling_wall").field if own else "fricr"
+    return (laws.rolling_on, roll, laws.entry("wall_sliding").dynamic,
+            laws.entry("rolling").lever == "fixed" and not own)
 
 
-def _wall_packed(params, dtype, own):
+def _wall_packed(params, dtype, roll, slide):
     p = params
-    vals = [p.bulk_modulus(), p.NORMK, p.SHEARK, p.NDAMP, p.TDAMP, p.frics, p.fricd,
-            p.fricr_wall if own else p.fricr, p.rdamp, p.dt, p.rolling_lever]
+    vals = [p.bulk_modulus(), p.NORMK, p.SHEARK, p.NDAMP, p.TDAMP, p.frics, getattr(p, slide),
+            getattr(p, roll), p.rdamp, p.dt, p.rolling_lever]
     return jnp.stack([jnp.asarray(v, dtype) for v in vals])
 
 
 def _wall_ffi(static, acc, x, v, w, r, m, active, wp, ww, ht, hr, hs, walls, params):
-    rolling, own, lever = static
+    rolling, roll, slide, lever = static
     P, Q = x.dtype, ht.dtype
     N, E, W = x.shape[0], wp.shape[0], walls.counts[0] + walls.counts[1]
     out = (jax.ShapeDtypeStruct((N, 6), P), jax.ShapeDtypeStruct((E, 3), Q), jax.ShapeDtypeStruct((E, 3), Q),
@@ -192,7 +198,7 @@ def _wall_ffi(static, acc, x, v, w, r, m, active, wp, ww, ht, hr, hs, walls, par
     cast = lambda a: jnp.asarray(a, P)
     return call(x, v, w, r, m, active, wp, ww, ht, hr, hs, cast(wl.plane_point), cast(wl.plane_normal),
                 cast(wl.plane_velocity), cast(wl.cyl_base), cast(wl.cyl_axis), cast(wl.cyl_radius),
-                cast(wl.cyl_length), cast(wl.cyl_side), cast(wl.cyl_velocity), _wall_packed(params, P, own),
+                cast(wl.cyl_length), cast(wl.cyl_side), cast(wl.cyl_velocity), _wall_packed(params, P, roll, slide),
                 acc, rolling=int(rolling), lever=int(lever))
 
 

@@ -48,10 +48,12 @@ PARAM_UNITS: dict[str, tuple[str, str]] = {
     "TDAMP": ("-", "tangential damping, fraction of critical in [0, 1], eq. (8) with Kt"),
     "fric": ("-", "particle-particle Coulomb friction coefficient, eq. (9)"),
     "fricr": ("-", "particle-particle rolling friction coefficient (dimensionless, Mr = fricr R_roll FN)"),
-    "frics": ("-", "particle-wall static friction coefficient"),
-    "fricd": ("-", "particle-wall dynamic (sliding) friction coefficient"),
+    "frics": ("-", "particle-wall Coulomb friction coefficient (LS-DYNA surface coupling FRICS; the static "
+                   "one under wall_sliding='static_dynamic')"),
+    "fricd": ("-", "particle-wall rolling friction coefficient, Mr = fricd r_p FN (LS-DYNA surface coupling "
+                   "FRICD, law entry rolling_wall='fricd'); the sliding one under wall_sliding='static_dynamic'"),
     "fricr_wall": ("-", "particle-wall rolling friction coefficient, Mr = fricr_wall r_p FN; read only under the "
-                        "law entry rolling_wall='own' (default 'same': the wall uses fricr)"),
+                        "law entry rolling_wall='own'"),
     "rolling_lever": ("m", "fixed rolling lever arm L: Mr = L FN (eq. (10) read literally, fricr as a length); "
                            "read only under the law entries rolling='spring_lever' / 'constant_lever'"),
     "rdamp": ("-", "rolling damping, fraction of critical for the rolling spring (Ai et al. 2011)"),
@@ -80,8 +82,8 @@ class Params:
     names are also the `--set NAME=VALUE` names and the keys of summary.json.
 
     Which field feeds which contact slot is the law table's choice (`jaxdem.contact.laws`,
-    `Laws.fields()`): e.g. the wall rolling coefficient is fricr under the entry
-    rolling_wall="same" and fricr_wall under "own"; the rolling cap is fricr R_roll FN under
+    `Laws.fields()`): e.g. the wall rolling coefficient is fricd under the default entry
+    rolling_wall="fricd", fricr under "same" and fricr_wall under "own"; the rolling cap is fricr R_roll FN under
     rolling="spring" and rolling_lever FN under "spring_lever". A field of
     `contact.laws.OPTIONAL_FIELDS` that the table does not read must keep its default
     (`contact.laws.check_params`, called by `make_state(params=...)`).
@@ -96,8 +98,11 @@ class Params:
       fricr: Rolling friction coefficient [-], Mr = fricr * R_roll * FN, eq. (10) with the
         rolling radius R_roll the paper's form lacks (`jaxdem.contact.rolling`); read under the
         lever convention "fricr" (rolling entries "spring", "constant").
-      frics: Particle-wall static friction [-].
-      fricd: Particle-wall dynamic friction [-].
+      frics: Particle-wall Coulomb friction [-] (LS-DYNA's surface-coupling FRICS; under the entry
+        wall_sliding="static_dynamic" the static limit).
+      fricd: Particle-wall rolling friction [-], Mr = fricd r_p FN under the default entry
+        rolling_wall="fricd" (LS-DYNA's surface-coupling FRICD, docs/physics.md §3); under
+        wall_sliding="static_dynamic" instead the sliding (dynamic) wall friction.
       fricr_wall: Particle-wall rolling friction [-], Mr = fricr_wall r_p FN; read only under the
         entry rolling_wall="own" (default 0.1, the default fricr).
       rolling_lever: Fixed rolling lever arm L [m]: Mr = L FN on every contact (particle-wall too

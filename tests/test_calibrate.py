@@ -214,3 +214,31 @@ def test_with_lift_relifts_the_same_columns_at_another_speed(tiny):
         tiny.with_lift(lift_speed=0.0)
     with pytest.raises(ValueError, match="settle_s"):
         tiny.with_lift(settle_s=-1.0)
+
+
+def test_evaluation_cache_replays_member_runs_exactly(tiny, tmp_path):
+    """A second model on the same preparation reads each member run from the cache (identical
+    outputs and hard measures, no simulation); another theta or another fixed value is a miss,
+    and another preparation has another fingerprint."""
+    import dataclasses
+
+    from jaxdem.scenarios import slump_calibration as slump
+
+    short = dataclasses.replace(tiny, n_steps=300)
+    th = np.array([0.2, 0.4])
+    a = slump.SlumpEnsemble(short, cache=str(tmp_path))
+    ya = a.evaluate(th)
+    assert a.cache_hits == 0 and a.simulations == 1 and len(list(tmp_path.glob("*.json"))) == 1
+    b = slump.SlumpEnsemble(short, cache=str(tmp_path))
+    yb = b.evaluate(th)
+    assert b.cache_hits == 1 and b.simulations == 1 and b.last_states == []
+    np.testing.assert_array_equal(ya, yb)
+    import json
+
+    assert json.dumps(b.last_hard) == json.dumps(a.last_hard)  # NaN-safe equality
+    b.evaluate(np.array([0.2, 0.41]))
+    assert b.cache_hits == 1 and len(list(tmp_path.glob("*.json"))) == 2
+    c = slump.SlumpEnsemble(short, fixed={"frics": 0.5}, cache=str(tmp_path))
+    c.evaluate(th)
+    assert c.cache_hits == 0
+    assert dataclasses.replace(short, n_steps=301).fingerprint() != short.fingerprint()

@@ -95,12 +95,13 @@ def test_rolling_torque_cap():
 def test_rolling_lever_gives_a_fixed_arm_on_every_contact():
     """The entry rolling="spring_lever" (eq. (10) read literally): the cap mu_r * R_roll * FN is
     rolling_lever * FN for any pair of radii and on a wall (R_roll = r_p) under rolling_wall
-    "same"; under "own" the wall takes fricr_wall; the default entry reads fricr."""
+    "same"; under "own" the wall takes fricr_wall, under the default "fricd" fricd; the default
+    rolling entry reads fricr."""
     from jaxdem.contact import Laws
     from jaxdem.contact.mixing import mix_particle_particle, mix_particle_wall
 
     L = 1.0e-4
-    lever = Laws(rolling="spring_lever")
+    lever = Laws(rolling="spring_lever", rolling_wall="same")
     r1, r2 = jnp.array([1e-4, 2e-4, 3e-4]), jnp.array([1e-4, 1e-4, 4e-4])
     m1, m2 = 1e-8 * jnp.ones(3), 2e-8 * jnp.ones(3)
     p = make_params(rolling_lever=L)
@@ -111,6 +112,9 @@ def test_rolling_lever_gives_a_fixed_arm_on_every_contact():
     np.testing.assert_allclose(np.asarray(pw.rolling_coefficient * pw.r_roll), L, rtol=1e-6)
     pw2 = mix_particle_wall(r1, m1, make_params(rolling_lever=L, fricr_wall=0.3), lever.replace(rolling_wall="own"))
     np.testing.assert_allclose(np.asarray(pw2.rolling_coefficient), 0.3, rtol=1e-6)
+    # The default wall (LS-DYNA's surface coupling) rolls at fricd whatever the grain-grain lever.
+    pw3 = mix_particle_wall(r1, m1, make_params(rolling_lever=L, fricd=0.25), Laws(rolling="spring_lever"))
+    np.testing.assert_allclose(np.asarray(pw3.rolling_coefficient), 0.25, rtol=1e-6)
     off = mix_particle_particle(r1, m1, r2, m2, make_params(fricr=0.2))
     np.testing.assert_allclose(np.asarray(off.rolling_coefficient), 0.2, rtol=1e-6)
     with pytest.raises(ValueError, match="rolling_lever"):

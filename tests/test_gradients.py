@@ -12,15 +12,19 @@ from jaxdem.state import make_state
 from helpers import BOX, incline
 
 
-@pytest.mark.parametrize("name,value", [("fricd", 0.3), ("NDAMP", 0.5)])
-def test_forward_derivative_matches_central_differences(name, value):
+# The earlier reading of the paper's wall: stick up to frics, slide at fricd, roll at fricr.
+EARLIER = dict(rolling_wall="same", wall_sliding="static_dynamic")
+
+
+@pytest.mark.parametrize("name,value,laws", [("fricd", 0.3, EARLIER), ("frics", 0.5, None), ("NDAMP", 0.5, None)])
+def test_forward_derivative_matches_central_differences(name, value, laws):
     with jax.enable_x64(True):
         walls, n = incline(30.0)
         R = 2e-4
         x0 = n * R * 0.99999
         # A sphere hits a 30 deg incline obliquely and slides down it (rotation locked).
         state, config = make_state([x0 + n * 2e-6], [R], velocity=[[0.02, 0.0, -0.05]], walls=walls,
-                                   rotation=False, dtype="float64", **BOX)
+                                   rotation=False, dtype="float64", laws=laws, **BOX)
         p = simulate.resolve_params(make_params(jnp.float64, frics=0.5, fricd=0.3, NDAMP=0.5), state.radius)
 
         def f(v):
@@ -34,16 +38,20 @@ def test_forward_derivative_matches_central_differences(name, value):
         assert float(der) == pytest.approx(float(fd), rel=1e-3, abs=1e-12)
 
 
-@pytest.mark.parametrize("law", ["spring", "constant"])
-def test_forward_derivative_wrt_fricr_rolling_sphere(law):
+@pytest.mark.parametrize("law,name,wall", [("spring", "fricr", "same"), ("constant", "fricr", "same"),
+                                           ("spring", "fricd", "fricd")])
+def test_forward_derivative_wrt_the_rolling_coefficient_rolling_sphere(law, name, wall):
+    # The wall's rolling coefficient: fricr under rolling_wall "same", fricd under the default.
     with jax.enable_x64(True):
         walls, n = incline(10.0)
         R = 2e-4
-        state, config = make_state([n * R * 0.99999], [R], walls=walls, dtype="float64", rolling_law=law, **BOX)
-        p = simulate.resolve_params(make_params(jnp.float64, frics=0.9, fricd=0.9), state.radius)
+        state, config = make_state([n * R * 0.99999], [R], walls=walls, dtype="float64",
+                                   laws=dict(rolling=law, rolling_wall=wall), **BOX)
+        p = simulate.resolve_params(make_params(jnp.float64, frics=0.9, fricd=0.9 if wall == "same" else 0.1),
+                                    state.radius)
 
         def f(v):
-            s = simulate.rollout(state, p.replace(fricr=v), config, 1500)
+            s = simulate.rollout(state, p.replace(**{name: v}), config, 1500)
             return s.position[0, 0]
 
         val, der = jax.jvp(f, (jnp.float64(0.1),), (jnp.float64(1.0),))

@@ -28,15 +28,19 @@ def _spec():
 
 def test_default_table_and_registries():
     t = L.Laws()
-    assert t.slots() == dict(normal="linear", tangential="coulomb", rolling="spring", rolling_wall="same",
-                             capillary="none", capillary_wall="none")
+    assert t.slots() == dict(normal="linear", tangential="coulomb", rolling="spring", rolling_wall="fricd",
+                             wall_sliding="frics", capillary="none", capillary_wall="none")
     assert set(L.REGISTRIES) == set(t.slots())
     for slot, reg in L.REGISTRIES.items():
         assert t.slots()[slot] in reg
     assert hash(t) == hash(L.Laws()) and t == L.as_laws({})
     # Which Params field feeds which slot.
     f = t.fields()
-    assert f["rolling"] == ("fricr", "rdamp") and f["rolling_wall"] == () and f["capillary"] == ()
+    assert f["rolling"] == ("fricr", "rdamp") and f["rolling_wall"] == ("fricd",) and f["capillary"] == ()
+    assert f["wall_sliding"] == ("frics",) and f["tangential"] == ("SHEARK", "TDAMP", "fric")
+    assert L.Laws(rolling_wall="same").fields()["rolling_wall"] == ()
+    assert L.Laws(rolling="none").fields()["rolling_wall"] == ()  # no rolling: no wall coefficient read
+    assert L.Laws(rolling_wall="same", wall_sliding="static_dynamic").fields()["wall_sliding"] == ("frics", "fricd")
     assert L.Laws(rolling="spring_lever", rolling_wall="own").fields()["rolling"] == ("rolling_lever", "rdamp")
     assert L.Laws(rolling_wall="own").fields()["rolling_wall"] == ("fricr_wall",)
 
@@ -48,6 +52,8 @@ def test_unknown_entries_refused():
         L.as_laws({"twisting": "spring"})
     with pytest.raises(ValueError, match="capillary_wall"):
         L.Laws(capillary_wall="sphere_plane")  # wall bridges need a pair capillary law
+    with pytest.raises(ValueError, match="fricd as both"):
+        L.Laws(wall_sliding="static_dynamic")  # fricd cannot roll and slide at once
 
 
 @pytest.mark.parametrize("kw,slots", [
@@ -106,6 +112,12 @@ def test_a_field_the_table_does_not_read_is_refused():
         make_state(*ONE, params=make_params(rolling_lever=1e-4))
     with pytest.raises(ValueError, match="fricr_wall.*own"):
         make_state(*ONE, params=make_params(fricr_wall=0.3))
+    with pytest.raises(ValueError, match="fricd"):
+        make_state(*ONE, params=make_params(fricd=0.5), laws=dict(rolling_wall="same"))
+    with pytest.raises(ValueError, match="fricd"):
+        make_state(*ONE, params=make_params(fricd=0.5), laws=dict(rolling="none"))
+    make_state(*ONE, params=make_params(fricd=0.5))
+    make_state(*ONE, params=make_params(fricd=0.5), laws=dict(rolling_wall="same", wall_sliding="static_dynamic"))
     make_state(*ONE, params=make_params(rolling_lever=1e-4), laws=dict(rolling="spring_lever"))
     make_state(*ONE, params=make_params(rolling_lever=1e-4), laws=dict(rolling="constant_lever"))
     s, c = make_state(*ONE, params=make_params(fricr_wall=0.3), laws=dict(rolling_wall="own"))
@@ -123,7 +135,9 @@ def test_kernel_reads_the_table():
     if not K.available():
         pytest.skip(K.unavailable_reason())
     for slots, pair, wall in [({}, True, True), (dict(rolling="spring_lever"), True, True),
-                              (dict(rolling_wall="own"), True, True), (dict(capillary="lsdyna"), True, True),
+                              (dict(rolling_wall="own"), True, True), (dict(rolling_wall="same"), True, True),
+                              (dict(rolling_wall="same", wall_sliding="static_dynamic"), True, True),
+                              (dict(capillary="lsdyna"), True, True),
                               (dict(rolling="constant"), False, False), (dict(rolling="none"), False, False),
                               (dict(rolling="spring_particle_radius"), False, False),
                               (dict(capillary="rabinovich"), False, False),

@@ -78,7 +78,9 @@ def _compare(ref, ker, tol):
 
 @pytest.mark.parametrize("mode,tol", [("float64", 1e-12), ("mixed", 3e-5), ("float32", 3e-5)])
 @pytest.mark.parametrize("laws,prm", [({}, {}), (dict(capillary="lsdyna"), {}),
-                                      (dict(rolling="spring_lever"), dict(rolling_lever=1e-4))])
+                                      (dict(rolling="spring_lever"), dict(rolling_lever=1e-4)),
+                                      (dict(rolling="spring_lever", rolling_wall="same"), dict(rolling_lever=1e-4)),
+                                      (dict(rolling_wall="same", wall_sliding="static_dynamic"), {})])
 def test_pair_kernel_equals_reference(mode, tol, laws, prm):
     cfg = Config(neighbors=SPEC, dtype=mode, laws=laws)
     assert K.supported(cfg)
@@ -123,7 +125,9 @@ def _wall_case(mode, seed=1, N=400, E=1500, **prm):
 
 @pytest.mark.parametrize("mode,tol", [("float64", 1e-12), ("mixed", 3e-5)])
 @pytest.mark.parametrize("laws,prm", [(dict(rolling_wall="own"), dict(fricr_wall=0.2)), ({}, {}),
-                                      (dict(rolling="spring_lever"), dict(rolling_lever=1e-4))])
+                                      (dict(rolling="spring_lever"), dict(rolling_lever=1e-4)),
+                                      (dict(rolling="spring_lever", rolling_wall="same"), dict(rolling_lever=1e-4)),
+                                      (dict(rolling_wall="same", wall_sliding="static_dynamic"), {})])
 def test_wall_kernel_equals_reference(mode, tol, laws, prm):
     cfg = Config(neighbors=SPEC, dtype=mode, laws=laws)
     args = _wall_case(mode, **prm)

@@ -9,8 +9,9 @@ from .capillary import (bridge_volume, capillary_force, capillary_force_rabinovi
                         rupture_distance, vol_from_saturation, vol_from_void_ratio, wall_bridge_volume,
                         wall_capillary_radius, wall_rupture_distance)
 from .geometry import ContactGeometry, sphere_point, sphere_sphere
-from .laws import (CAPILLARY, CAPILLARY_WALL, NORMAL, REGISTRIES, ROLLING, ROLLING_WALL, TANGENTIAL, CapillaryLaw,
-                   Laws, NormalLaw, RollingLaw, TangentialLaw, WallCapillaryLaw, WallRollingLaw, as_laws, check_params)
+from .laws import (CAPILLARY, CAPILLARY_WALL, NORMAL, REGISTRIES, ROLLING, ROLLING_WALL, TANGENTIAL, WALL_SLIDING,
+                   CapillaryLaw, Laws, NormalLaw, RollingLaw, TangentialLaw, WallCapillaryLaw, WallRollingLaw,
+                   WallSlidingLaw, as_laws, check_params)
 from .mixing import ContactMix, mix_particle_particle, mix_particle_wall, sphere_inertia, sphere_mass
 from .model import ContactResult, evaluate, history_spec, zero_history
 from .normal import normal_damping_coefficient, normal_force, normal_stiffness, restitution_coefficient
@@ -23,8 +24,9 @@ __all__ = [
     "vol_from_saturation", "vol_from_void_ratio", "capillary_force_rabinovich", "capillary_force_wall",
     "wall_bridge_volume", "wall_capillary_radius", "wall_rupture_distance",
     "ContactGeometry", "sphere_point", "sphere_sphere",
-    "Laws", "as_laws", "check_params", "NORMAL", "TANGENTIAL", "ROLLING", "ROLLING_WALL", "CAPILLARY", "CAPILLARY_WALL",
-    "REGISTRIES", "NormalLaw", "TangentialLaw", "RollingLaw", "WallRollingLaw", "CapillaryLaw", "WallCapillaryLaw",
+    "Laws", "as_laws", "check_params", "NORMAL", "TANGENTIAL", "ROLLING", "ROLLING_WALL", "WALL_SLIDING", "CAPILLARY",
+    "CAPILLARY_WALL", "REGISTRIES", "NormalLaw", "TangentialLaw", "RollingLaw", "WallRollingLaw", "WallSlidingLaw",
+    "CapillaryLaw", "WallCapillaryLaw",
     "ContactMix", "mix_particle_particle", "mix_particle_wall", "sphere_inertia", "sphere_mass",
     "ContactResult", "evaluate", "history_spec", "zero_history",
     "normal_damping_coefficient", "normal_force", "normal_stiffness", "restitution_coefficient",

@@ -9,14 +9,15 @@ table, maps each slot to a registered entry by name:
   tangential      TANGENTIAL        "coulomb"
   rolling         ROLLING           "spring", "constant", "spring_lever", "constant_lever",
                                     "spring_particle_radius", "none"
-  rolling_wall    ROLLING_WALL      "same", "own"
+  rolling_wall    ROLLING_WALL      "fricd", "same", "own"
+  wall_sliding    WALL_SLIDING      "frics", "static_dynamic"
   capillary       CAPILLARY         "none", "lsdyna", "lsdyna_on_contact", "rabinovich",
                                     "rabinovich_on_contact"
   capillary_wall  CAPILLARY_WALL    "none", "sphere_plane"
 
 Each entry names the law function(s) it runs and the `Params` fields that feed it (`fields`):
 the table, not a value of a parameter, says which field acts. A field that only some entries
-read (`OPTIONAL_FIELDS`: rolling_lever, fricr_wall) must stay at its default under a table that
+read (`OPTIONAL_FIELDS`: rolling_lever, fricr_wall, fricd) must stay at its default under a table that
 does not read it (`check_params`), so a value is never silently ignored.
 
 A new option is one entry: write its law function with the slot's signature (see the entry
@@ -35,8 +36,9 @@ from .normal import linear_law
 from .rolling import constant_law, particle_rolling_radius, rolling_radius, spring_dashpot_outside_law, spring_law
 from .tangential import coulomb_dashpot_outside_law, coulomb_law
 
-__all__ = ["NormalLaw", "TangentialLaw", "RollingLaw", "WallRollingLaw", "CapillaryLaw", "WallCapillaryLaw",
-           "NORMAL", "TANGENTIAL", "ROLLING", "ROLLING_WALL", "CAPILLARY", "CAPILLARY_WALL", "REGISTRIES",
+__all__ = ["NormalLaw", "TangentialLaw", "RollingLaw", "WallRollingLaw", "WallSlidingLaw", "CapillaryLaw",
+           "WallCapillaryLaw", "NORMAL", "TANGENTIAL", "ROLLING", "ROLLING_WALL", "WALL_SLIDING", "CAPILLARY",
+           "CAPILLARY_WALL", "REGISTRIES",
            "OPTIONAL_FIELDS", "Laws", "as_laws", "check_params"]
 
 
@@ -54,7 +56,7 @@ class TangentialLaw:
     (force on body 1 [N], new spring [m], new sliding flag) (`tangential.coulomb_law`)."""
 
     force: Callable
-    fields: tuple[str, ...] = ("SHEARK", "TDAMP", "fric", "frics", "fricd")
+    fields: tuple[str, ...] = ("SHEARK", "TDAMP", "fric")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -90,12 +92,35 @@ class WallRollingLaw:
     """A "rolling_wall" entry: the rolling coefficient of particle-wall contacts (same torque law).
 
     Attributes:
-      own: False: as grain-grain (the "rolling" entry's lever convention with its field, fricr or
-        rolling_lever, with R_roll = r_p); True: its own coefficient, Mr = fricr_wall r_p FN.
+      field: The Params field of the wall's own coefficient, Mr = field r_p FN ("fricd": LS-DYNA's
+        surface-coupling card, whose FRICD is the particle-surface rolling friction; "fricr_wall"),
+        or None: as grain-grain (the "rolling" entry's lever convention with its field, fricr or
+        rolling_lever, with R_roll = r_p).
       fields: Params fields read.
     """
 
-    own: bool
+    field: str | None
+    fields: tuple[str, ...] = ()
+
+    @property
+    def own(self) -> bool:
+        """Whether the wall has its own coefficient (not the grain-grain one)."""
+        return self.field is not None
+
+
+@dataclasses.dataclass(frozen=True)
+class WallSlidingLaw:
+    """A "wall_sliding" entry: the Coulomb coefficients of particle-wall sliding (the tangential
+    entry's force law, eq. 9, with the wall's coefficients).
+
+    Attributes:
+      dynamic: The Params field of the sliding coefficient: "frics" (stick and slide at frics, the
+        friction coefficient FRICS of LS-DYNA's surface-coupling card) or "fricd" (stick up to
+        frics, slide at fricd: the paper's text, "dynamic friction").
+      fields: Params fields read.
+    """
+
+    dynamic: str
     fields: tuple[str, ...] = ()
 
 
@@ -142,7 +167,10 @@ ROLLING: dict[str, RollingLaw] = {
                                          fields=_ROLL_FIELDS["fricr"]),
     "none": RollingLaw(None, "fricr", kind="none"),
 }
-ROLLING_WALL: dict[str, WallRollingLaw] = {"same": WallRollingLaw(False), "own": WallRollingLaw(True, ("fricr_wall",))}
+ROLLING_WALL: dict[str, WallRollingLaw] = {"fricd": WallRollingLaw("fricd", ("fricd",)), "same": WallRollingLaw(None),
+                                           "own": WallRollingLaw("fricr_wall", ("fricr_wall",))}
+WALL_SLIDING: dict[str, WallSlidingLaw] = {"frics": WallSlidingLaw("frics", ("frics",)),
+                                           "static_dynamic": WallSlidingLaw("fricd", ("frics", "fricd"))}
 CAPILLARY: dict[str, CapillaryLaw] = {
     "none": CapillaryLaw(None, fields=()),
     "lsdyna": CapillaryLaw(_cap.lsdyna_force),
@@ -154,11 +182,12 @@ CAPILLARY_WALL: dict[str, WallCapillaryLaw] = {"none": WallCapillaryLaw(False), 
 
 #: Slot name -> its registry.
 REGISTRIES: dict[str, dict] = {"normal": NORMAL, "tangential": TANGENTIAL, "rolling": ROLLING,
-                               "rolling_wall": ROLLING_WALL, "capillary": CAPILLARY, "capillary_wall": CAPILLARY_WALL}
+                               "rolling_wall": ROLLING_WALL, "wall_sliding": WALL_SLIDING, "capillary": CAPILLARY,
+                               "capillary_wall": CAPILLARY_WALL}
 
 #: Params fields that only some entries read; under a table that reads none of them they must keep
 #: their `make_params` default (`check_params`).
-OPTIONAL_FIELDS = ("rolling_lever", "fricr_wall")
+OPTIONAL_FIELDS = ("rolling_lever", "fricr_wall", "fricd")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -176,8 +205,12 @@ class Laws:
         R_roll = min(r1, r2), Yade's lever, instead of the reduced radius r1 r2 / (r1 + r2) of
         LIGGGHTS), "spring_dashpot_outside" (type C with the cap on the spring alone and the damper
         only below it, as LIGGGHTS' rolling_epsd), "none" (slot off).
-      rolling_wall: `ROLLING_WALL` entry: "same" (default; grain-grain coefficient or lever with
+      rolling_wall: `ROLLING_WALL` entry: "fricd" (default; Mr = fricd r_p FN, LS-DYNA's
+        surface-coupling FRICD, docs/physics.md §3), "same" (grain-grain coefficient or lever with
         R_roll = r_p) or "own" (Mr = fricr_wall r_p FN).
+      wall_sliding: `WALL_SLIDING` entry: "frics" (default; Coulomb at frics, the card's FRICS) or
+        "static_dynamic" (stick up to frics, slide at fricd: the paper's text). The earlier reading
+        of the paper's wall is Laws(rolling_wall="same", wall_sliding="static_dynamic").
       capillary: `CAPILLARY` entry: "none" (default), "lsdyna" (eq. 11 acting by distance, as
         LS-DYNA), "rabinovich" (with the contact-line term), "*_on_contact" (bridges formed on
         contact, kept to rupture).
@@ -188,7 +221,8 @@ class Laws:
     normal: str = "linear"
     tangential: str = "coulomb"
     rolling: str = "spring"
-    rolling_wall: str = "same"
+    rolling_wall: str = "fricd"
+    wall_sliding: str = "frics"
     capillary: str = "none"
     capillary_wall: str = "none"
 
@@ -200,11 +234,16 @@ class Laws:
         if CAPILLARY_WALL[self.capillary_wall].bridges and CAPILLARY[self.capillary].force is None:
             raise ValueError(f"Laws field 'capillary_wall' = {self.capillary_wall!r} needs a capillary entry "
                              f"other than 'none' (the wall bridges use its force law)")
+        if self.rolling_wall == "fricd" and self.wall_sliding == "static_dynamic":
+            raise ValueError("Laws field 'rolling_wall' = 'fricd' with wall_sliding = 'static_dynamic' would read "
+                             "fricd as both the wall's rolling and its sliding coefficient; pick rolling_wall "
+                             "'same' or 'own' (the earlier reading) or wall_sliding 'frics'")
 
     def slots(self) -> dict[str, str]:
         """Slot -> entry name."""
         return {"normal": self.normal, "tangential": self.tangential, "rolling": self.rolling,
-                "rolling_wall": self.rolling_wall, "capillary": self.capillary, "capillary_wall": self.capillary_wall}
+                "rolling_wall": self.rolling_wall, "wall_sliding": self.wall_sliding, "capillary": self.capillary,
+                "capillary_wall": self.capillary_wall}
 
     def entry(self, slot: str):
         """The registered entry of `slot` (e.g. `laws.entry("rolling")` -> a `RollingLaw`)."""
@@ -215,8 +254,12 @@ class Laws:
         return dataclasses.replace(self, **slots)
 
     def fields(self) -> dict[str, tuple[str, ...]]:
-        """Slot -> the Params fields its entry reads."""
-        return {slot: self.entry(slot).fields for slot in REGISTRIES}
+        """Slot -> the Params fields its entry reads (the wall's rolling coefficient only while the
+        rolling slot is on)."""
+        out = {slot: self.entry(slot).fields for slot in REGISTRIES}
+        if not self.rolling_on:
+            out["rolling_wall"] = ()
+        return out
 
     # The keyword view of the table (make_state's rolling=, capillary=, rolling_law=, ...).
     @property
@@ -322,8 +365,9 @@ def check_params(laws: Laws, params: Any) -> None:
     from ..params import default_value
 
     read = {f for fs in laws.fields().values() for f in fs}
-    readers = {"rolling_lever": "rolling='spring_lever' (or 'constant_lever')", "fricr_wall": "rolling_wall='own'"}
-    values = {"rolling_lever": params.rolling_lever, "fricr_wall": params.fricr_wall}
+    readers = {"rolling_lever": "rolling='spring_lever' (or 'constant_lever')", "fricr_wall": "rolling_wall='own'",
+               "fricd": "rolling_wall='fricd' (or wall_sliding='static_dynamic')"}
+    values = {"rolling_lever": params.rolling_lever, "fricr_wall": params.fricr_wall, "fricd": params.fricd}
     for name in OPTIONAL_FIELDS:
         if name in read:
             continue

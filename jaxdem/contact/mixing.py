@@ -3,7 +3,7 @@
 Particle-particle: eq. (4) of Flores-Johnson et al. 2016 with both bulk moduli; particle-wall: the
 wall is infinitely massive and large (docs/physics.md §3): Kn = k_p r_p NORMK, m* = m_p, R_roll = r_p.
 Which Params field feeds the rolling coefficient, and R_roll of a pair, are entries of the law
-table (`jaxdem.contact.laws`, slots "rolling" and "rolling_wall").
+table (`jaxdem.contact.laws`, slots "rolling", "rolling_wall" and "wall_sliding").
 """
 
 from __future__ import annotations
@@ -65,11 +65,11 @@ class ContactMix:
 
 def rolling_coefficient(params, r_roll, laws: Laws, wall: bool = False):
     """Effective rolling coefficient mu_r [-] of a contact of rolling radius `r_roll` [m], such that
-    the cap is Mr = mu_r r_roll FN, from the Params field the table's entries name: fricr_wall on a
-    wall under rolling_wall "own"; else fricr (lever "fricr") or rolling_lever / r_roll (lever
-    "fixed", Mr = rolling_lever FN)."""
+    the cap is Mr = mu_r r_roll FN, from the Params field the table's entries name: on a wall the
+    "rolling_wall" entry's own field (fricd by default, fricr_wall under "own"); else fricr (lever
+    "fricr") or rolling_lever / r_roll (lever "fixed", Mr = rolling_lever FN)."""
     if wall and laws.entry("rolling_wall").own:
-        return params.fricr_wall
+        return getattr(params, laws.entry("rolling_wall").field)
     if laws.entry("rolling").lever == "fixed":
         return params.rolling_lever / r_roll
     return params.fricr
@@ -104,7 +104,7 @@ def mix_particle_particle(r1, m1, r2, m2, params, laws: Laws = Laws()) -> Contac
 
 def mix_particle_wall(r1, m1, params, laws: Laws = Laws()) -> ContactMix:
     """Mix a particle (radius [m], mass [kg]) with a rigid wall (docs/physics.md §3); R_roll = r_p and
-    the rolling coefficient's field from `laws` (slot "rolling_wall")."""
+    the sliding and rolling coefficients' fields from `laws` (slots "wall_sliding", "rolling_wall")."""
     k = params.bulk_modulus()
     kn = k * r1 * params.NORMK
     mu_r = jnp.broadcast_to(rolling_coefficient(params, r1, laws, wall=True), kn.shape)
@@ -115,7 +115,7 @@ def mix_particle_wall(r1, m1, params, laws: Laws = Laws()) -> ContactMix:
         ndamp=params.NDAMP,
         tdamp=params.TDAMP,
         mu_static=params.frics,
-        mu_dynamic=params.fricd,
+        mu_dynamic=getattr(params, laws.entry("wall_sliding").dynamic),
         rolling_coefficient=mu_r,
         r_roll=r1,
         kr=rolling_stiffness(kn, mu_r, r1),

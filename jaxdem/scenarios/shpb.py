@@ -28,7 +28,7 @@ import numpy as np
 from .. import fem, hopkinson, measure, packing, shpb_analysis
 from ..contact.capillary import vol_from_saturation
 from ..coupling import CoupledState, grow_coupled, make_coupling
-from ..experiment import Field, Run, Trajectories, cached, check_memory, nonnegative, positive
+from ..experiment import Field, Run, Trajectories, cached, check_memory, law_fields, laws_of, nonnegative, positive
 from ..loop import Stepper, run_chunks
 from ..params import MATERIALS
 from ..simulate import grow_capacity, kinetic_energy, resolve_params, run
@@ -67,6 +67,7 @@ FIELDS = {
     "frame_interval": positive(50e-6, 50e-6, "s", "simulated time between trajectory frames"),
     "fem_time_step_factor": Field(0.8, 0.8, "-", "safety factor on the FEM stable time step", lo=0, hi=1,
                                   lo_open=True),
+    **law_fields("in the impact (the specimen is prepared frictionless)"),
 }
 PRECISION = "float32"  # an impact: overlaps are large
 _PREP_KEYS = ("specimen_diameter", "specimen_length", "size_scale", "n_particles", "packing_fraction", "tube_circ",
@@ -197,7 +198,8 @@ def setup(scale: str = "small", seed: int = 0, dtype: str = "float32", progress:
     walls = make_walls(triangles=mesh.nodes[tri], triangle_surface=surf_id)
     m, ov = 2.0 * R, sv["tube_overlap"]  # room for grains pushing the soft sleeve outwards
     dem, config = make_state(xs, rs, walls=walls, box_lo=(-m, -m, -ov), box_hi=(m, m, L + ov), dtype=dtype,
-                             capillary=wet, params=params if wet else None, wall_overlap_tolerance=0.5)
+                             laws=laws_of(sv, capillary="lsdyna" if wet else "none"), params=params if wet else None,
+                             wall_overlap_tolerance=0.5)
     params = resolve_params(params, dem.radius)
     config.check_params(params)
     dt_dem = float(params.dt)

@@ -23,12 +23,16 @@ from ..state import make_state
 from ..transfer import carry_history, pad_index
 from .slump import _start_lift, build, measure_hard, t_clear
 
-# The reduced scale of a 2-core CPU (calibration/README.md): the paper's tube and fill halved, grains
-# twice the paper's diameters, E = 70 MPa (dt 32x longer; resting overlaps < 0.5 % of a radius),
-# lift at 0.1 m/s, and 80 ms of settling after the tube has cleared (the pile creeps for longer
-# than 20 ms at low rolling friction).
-CALIBRATION_SCALE = {"tube_diameter": 7.0e-3, "fill_height": 4.0e-3, "size_scale": 2.0, "lift_speed": 0.1,
-                     "prep_time": 0.03, "relax_time": 0.005, "youngs_modulus": 70e6}
+# The mid scale (calibration/README.md): the paper's tube and fill (the slump's "full" scale), grains
+# twice the paper's diameters (about 3,400 per column), E = 70 MPa (dt 32x longer; resting overlaps
+# < 0.5 % of a radius), lift at 0.1 m/s. At this scale the pile's H and angle predict the paper's
+# grain sizes (docs/results.md, slump test).
+MID_SCALE = {"size_scale": 2.0, "youngs_modulus": 70e6, "lift_speed": 0.1}
+# The reduced scale of the first study: tube and fill halved as well (about 380 grains per column).
+REDUCED_SCALE = {"tube_diameter": 7.0e-3, "fill_height": 4.0e-3, "size_scale": 2.0, "lift_speed": 0.1,
+                 "prep_time": 0.03, "relax_time": 0.005, "youngs_modulus": 70e6}
+#: Calibration scale name -> (the slump scenario's scale, its overrides).
+CALIBRATION_SCALES = {"mid": ("full", MID_SCALE), "reduced": ("small", REDUCED_SCALE)}
 CALIBRATION_SETTLE_S = 0.08  # simulated time after the tube clears the pile [s]
 CALIBRATION_BOUNDS = {"fricr": (0.005, 1.0), "fricd": (0.01, 1.5)}
 
@@ -84,7 +88,7 @@ def prepare_columns(seeds=(0, 1, 2, 3), scale: str = "small", dtype: str = "floa
                     **overrides) -> PreparedSlump:
     """Fill, settle and level one column per seed ONCE, pad them to one particle count with
     ghost grains, give them one neighbour capacity and start the tube. `overrides` as for
-    `build`; `**CALIBRATION_SCALE` gives the reduced calibration scale."""
+    `build`; `scale="full", **MID_SCALE` gives the mid calibration scale (`CALIBRATION_SCALES`)."""
     from ..batch import harmonise, stack
 
     built = [build(scale, int(s), dtype, progress, **overrides) for s in seeds]
@@ -126,10 +130,10 @@ class SlumpEnsemble(Ensemble):
     after the lift and settling of every prepared column (`calibrate.Ensemble`)."""
 
     def __init__(self, prepared: PreparedSlump, names=("fricr", "fricd"), fixed: dict | None = None,
-                 progress: bool = False):
+                 progress: bool = False, cache: str | None = None):
         sv = FrozenDict(prepared.sv)
         super().__init__(prepared, functools.partial(measure_soft, sv=sv), names, fixed,
-                         hard=functools.partial(measure_hard, sv=sv), progress=progress)
+                         hard=functools.partial(measure_hard, sv=sv), progress=progress, cache=cache)
 
 
 def calibration_target(sv: dict) -> tuple[dict, dict]:
@@ -140,20 +144,29 @@ def calibration_target(sv: dict) -> tuple[dict, dict]:
 
 
 def calibrate_slump(out: str, init: dict | None = None, seeds=(0, 1, 2, 3), max_iter: int = 8, fd_rel: float = 0.25,
-                    scale: str = "calibration", progress: bool = True, **overrides) -> dict:
+                    scale: str = "mid", progress: bool = True, **overrides) -> dict:
     """Fit (fricr, fricd) to the slump target with optax: CRN central FD of the ensemble mean, adam
     on the logit box, lr 0.5 x 0.9^k, fitted = mean of the last half of the iterates; writes
-    `out/summary.json` after every iteration. scale 'calibration' = `CALIBRATION_SCALE`."""
+    `out/summary.json` after every iteration and every member run to `out/evaluations/` (the same
+    call after an interruption replays them and continues). scale: a name of `CALIBRATION_SCALES`
+    ("mid", "reduced") or a slump scale ("small", "full"); `overrides`: slump fields and Params."""
     import optax
 
     from .. import calibrate as cal
 
-    kw = {**(CALIBRATION_SCALE if scale == "calibration" else {}), **overrides}
-    prep = prepare_columns(seeds=seeds, scale="small" if scale == "calibration" else scale, progress=progress, **kw)
+    if scale in CALIBRATION_SCALES:
+        base_scale, base = CALIBRATION_SCALES[scale]
+    elif scale in ("small", "full"):
+        base_scale, base = scale, {}
+    else:
+        raise ValueError(f"scale = {scale!r} must be one of {[*CALIBRATION_SCALES, 'small', 'full']}")
+    kw = {**base, **overrides}
+    prep = prepare_columns(seeds=seeds, scale=base_scale, progress=progress, **kw)
     target, sigma = calibration_target(prep.sv)
     sched = optax.exponential_decay(0.5, transition_steps=1, decay_rate=0.9)
     os.makedirs(out, exist_ok=True)
-    return cal.calibrate(SlumpEnsemble(prep), target, sigma, init or {"fricr": 0.1, "fricd": 0.3}, CALIBRATION_BOUNDS,
+    model = SlumpEnsemble(prep, progress=progress, cache=os.path.join(out, "evaluations"))
+    return cal.calibrate(model, target, sigma, init or {"fricr": 0.1, "fricd": 0.3}, CALIBRATION_BOUNDS,
                          method="crn_fd", fd_steps={"fricr": fd_rel, "fricd": fd_rel}, learning_rate=sched,
                          optimizer=optax.adam(sched), max_iter=max_iter, loss_tol=0.25,
                          out=os.path.join(out, "summary.json"), progress=progress,
