@@ -49,7 +49,8 @@ def _resolve_precision(args) -> str:
     return {"bench": "mixed"}.get(args.command, "float32")
 
 
-def main(argv=None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The `jaxdem` command's argument parser (every subcommand and option)."""
     epilog = _param_help()
     ap = argparse.ArgumentParser(prog="jaxdem", description="Differentiable DEM for dry and wet sand (JAX).",
                                  formatter_class=argparse.RawDescriptionHelpFormatter, epilog=epilog)
@@ -109,7 +110,11 @@ def main(argv=None) -> int:
     b.add_argument("--settle-steps", type=int, default=2000, help="steps with jaxdem's laws before the timed ones")
     b.add_argument("--liggghts-dump", default=None, help="start from a column LIGGGHTS settled (text dump "
                    "id radius x y z ...; benchmarks/bench_vs_liggghts.py makes one) instead of the shipped one")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
     try:
         dtype = _resolve_precision(args)
         if dtype != "float32":

@@ -216,6 +216,7 @@ def test_table5_cases_and_paper_values_match_the_shared_tables():
             assert drop.PAPER_LSDYNA_MM[(float(s), 40.0, float(h))] == v or (s, h) == ("0.30", 75)
 
 
+@pytest.mark.slow  # 30 s (a subprocess with two host devices); batching itself: test_batched_sweep_matches_single_runs
 def test_cli_sweep_sharded_over_two_host_devices(tmp_path):
     """`jaxdem sweep drop` with explicit cases, split over two (host) devices, with sphere-plate
     bridges and bridges formed on contact (whose per-pair flag the dry plug's history lacks: it
