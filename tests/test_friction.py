@@ -76,9 +76,11 @@ def test_dynamic_friction_above_static_sticks_up_to_the_dynamic_limit():
     assert a == pytest.approx(9.81 * (math.sin(b) - 0.5 * math.cos(b)), rel=0.01)
 
 
-@pytest.mark.parametrize("law", ["spring", "constant"])
+@pytest.mark.parametrize("law", ["spring", "constant", "spring_particle_radius"])
 def test_sphere_with_rolling_resistance_holds_below_atan_fricr(law):
     # fricr = 0.1 -> hold angle atan(0.1) = 5.71 deg; high sliding friction so it cannot slip.
+    # Both lever conventions (reduced radius, Yade's particle radius) give R_roll = r_p on a wall,
+    # so both hold here; between grains they differ (test_law_table's closed forms).
     # The constant law has no memory: it creeps at a steady speed of the order of one step of
     # gravity's torque (measured: 1.3e-3 rad/s, 2.6e-7 m/s at dt = 1.5e-7 s), without accelerating.
     v1, v2, a, s = _on_incline(4.0, 8000, True, laws=dict(EARLIER, rolling=law), fricr=0.1, frics=0.9, fricd=0.9)
@@ -87,7 +89,7 @@ def test_sphere_with_rolling_resistance_holds_below_atan_fricr(law):
     assert abs(float(s.angular_velocity[0, 1])) < 0.05  # no spin-up, no oscillation
 
 
-@pytest.mark.parametrize("law", ["spring", "constant"])
+@pytest.mark.parametrize("law", ["spring", "constant", "spring_particle_radius"])
 def test_sphere_rolls_above_atan_fricr_with_analytic_acceleration(law):
     beta = 10.0
     v1, v2, a, s = _on_incline(beta, 8000, True, laws=dict(EARLIER, rolling=law), fricr=0.1, frics=0.9, fricd=0.9)
