@@ -533,6 +533,8 @@ class Ensemble:
         and is started again with the same arguments replays its finished evaluations exactly
         (and the same point is never run twice, so it cannot differ by the seed noise of a
         regrown neighbour capacity). States of cached members are not kept (`last_states`).
+        The key does not cover the code that steps the members: a cache made before a change of
+        the laws or the integrator must not be reused.
       progress: One line per member run (stderr).
 
     Counts every member run in `simulations` (cached ones included: the fit's budget is the
