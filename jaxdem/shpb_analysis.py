@@ -21,7 +21,8 @@ import sys
 import numpy as np
 
 __all__ = ["trapezoid_pulse", "bar_wave_speed", "separate_waves", "analyse", "analyse_record", "stress_strain_curves",
-           "equilibrium_ratio", "stress_from_force", "peak", "stress_strain_png", "gauge_png"]
+           "equilibrium_ratio", "stress_from_force", "peak", "specimen_peak", "TRANSIENT_STRAIN", "stress_strain_png",
+           "gauge_png"]
 
 # Paper section 4.3: trapezoidal incident stress pulse.
 PAPER_PULSE = dict(peak=100.0e6, rise=100.0e-6, plateau=300.0e-6, fall=100.0e-6)
@@ -270,6 +271,39 @@ def peak(stress, strain) -> tuple[float, float]:
     return float(s[i]), float(e[i])
 
 
+#: Strain [-] below which a stress-strain curve is the bar faces' first-contact transient, not the
+#: specimen: the 2- and 3-wave estimates carry a spike there (at 0.13-0.16 % strain in every stored
+#: case, the same for every friction and saturation), while the sand's peak lies at 10-20 %.
+TRANSIENT_STRAIN = 0.005
+
+
+def specimen_peak(stress, strain, min_strain: float = TRANSIENT_STRAIN) -> dict:
+    """The specimen's peak of a stress-strain curve, not the first-contact spike.
+
+    Args:
+      stress: Stress [Pa], shape (T,). strain: Engineering strain [-], shape (T,).
+      min_strain: Strain [-] from which the curve is the specimen's (default `TRANSIENT_STRAIN`).
+
+    Returns:
+      {"stress": peak stress [Pa] over strain >= min_strain, "strain": its strain [-],
+       "transient_stress": the largest stress [Pa] below min_strain (NaN if none)}. Raises
+      ValueError if no finite stress lies at strain >= min_strain.
+    """
+    s = np.asarray(stress, dtype=float)
+    if s.ndim != 1 or s.size == 0:
+        raise ValueError(f"stress [Pa] must be 1-D and non-empty, got shape {s.shape}")
+    e = _signal("strain", strain, s.shape, "-", ref="stress")
+    if not (math.isfinite(min_strain) and min_strain >= 0):
+        raise ValueError(f"min_strain = {min_strain} [-] must be >= 0")
+    late = np.isfinite(s) & np.isfinite(e) & (e >= min_strain)
+    if not np.any(late):
+        raise ValueError(f"no finite stress at strain >= {min_strain} [-] (largest strain {np.nanmax(e):.4g})")
+    i = int(np.flatnonzero(late)[np.argmax(s[late])])
+    early = np.isfinite(s) & np.isfinite(e) & (e < min_strain)
+    return {"stress": float(s[i]), "strain": float(e[i]),
+            "transient_stress": float(np.max(s[early])) if np.any(early) else float("nan")}
+
+
 # ----------------------------------------------------------------------------- pictures
 
 def _pyplot():
@@ -324,11 +358,12 @@ def gauge_png(path: str, t, signals: dict, title: str = "") -> str:
 
 def analyse_record(t, signals: dict, *, c0: float, bar_youngs_modulus: float, bar_density: float,
                    incident_bar_length: float, incident_gauge_distance: float, transmitted_gauge_distance: float,
-                   pulse_duration: float, specimen_length: float, specimen_radius: float) -> dict:
+                   pulse_duration: float, specimen_length: float, specimen_radius: float,
+                   min_strain: float = TRANSIENT_STRAIN) -> dict:
     """The whole analysis of one recorded test: waves separated at the gauges, the 1-, 2- and
     3-wave curves (`analyse`) and the direct one (bar-face forces and displacements), their
-    peaks, and the mean |equilibrium ratio| while loaded (the faces' mean stress above 20 % of
-    its peak).
+    peaks (overall, and the specimen's from `min_strain` [-] on, `specimen_peak`), and the mean
+    |equilibrium ratio| while loaded (the faces' mean stress above 20 % of its peak).
 
     Args:
       t: Times [s], shape (n,). signals: gauge_incident, gauge_transmitted [-] (compression
@@ -338,7 +373,8 @@ def analyse_record(t, signals: dict, *, c0: float, bar_youngs_modulus: float, ba
       specimen_length, specimen_radius: [m] (bars and specimen of one diameter).
       pulse_duration: Incident pulse length [s].
     Returns {"curves": {name: (strain, stress [Pa])}, "peaks": {name: (stress [Pa], strain)},
-      "equilibrium_mean_abs_loading": [-], "analysis": the `analyse` result}.
+      "specimen_peaks": {name: `specimen_peak` dict, NaN where the curve never reaches
+      min_strain}, "equilibrium_mean_abs_loading": [-], "analysis": the `analyse` result}.
     """
     sep = separate_waves(t, signals["gauge_incident"], signals["gauge_transmitted"], c0=c0,
                          incident_gauge_distance=incident_gauge_distance,
@@ -352,7 +388,16 @@ def analyse_record(t, signals: dict, *, c0: float, bar_youngs_modulus: float, ba
     curves["direct (mean of faces)"] = ((signals["u_front_m"] - signals["u_back_m"]) / specimen_length,
                                         0.5 * (front + back))
     peaks = {k: peak(s_, e_) for k, (e_, s_) in curves.items()}
+    specimen = {}
+    for k, (e_, s_) in curves.items():
+        try:
+            specimen[k] = specimen_peak(s_, e_, min_strain)
+        except ValueError:
+            early = np.isfinite(s_)
+            specimen[k] = {"stress": float("nan"), "strain": float("nan"),
+                           "transient_stress": float(np.max(s_[early])) if early.any() else float("nan")}
     loading = (front + back) > 0.2 * max(1.0, float(np.nanmax(front + back)))
     eq = equilibrium_ratio(signals["force_front_N"], signals["force_back_N"])
     eq_mean = float(np.nanmean(np.abs(eq[loading]))) if loading.any() else float("nan")
-    return {"curves": curves, "peaks": peaks, "equilibrium_mean_abs_loading": eq_mean, "analysis": res}
+    return {"curves": curves, "peaks": peaks, "specimen_peaks": specimen, "equilibrium_mean_abs_loading": eq_mean,
+            "analysis": res}

@@ -65,20 +65,58 @@ def _damped_limit(omega: float, zeta: float) -> float:
     return 2.0 / omega * (math.sqrt(1.0 + zeta * zeta) - zeta) if omega > 0 else math.inf
 
 
-def critical_time_step(radius, params: Params, rotation: bool = True) -> float:
+def _leapfrog_limit(inv_mass, K, C, upper) -> np.ndarray:
+    """Largest time step [s] at which the leapfrog map of M q'' + C q' + K q = 0 is stable, per
+    system: v' = v - dt M^-1 (K q + C v), q' = q + dt v' (the dashpot sees the half-step velocity,
+    as in `jaxdem.integrate.leapfrog`); stable while the spectral radius of the one-step matrix is
+    <= 1 (+1e-6: a free rigid-body mode is a double eigenvalue 1 that eigvals resolves only to
+    ~1e-8). inv_mass, K, C: (S, n, n); upper: (S,) time steps [s] above the limit (scanned below
+    them on 32 points, then bisected). Returns (S,) [s] (inf where none of the scan is unstable)."""
+    S, n = K.shape[0], K.shape[-1]
+    eye = np.eye(n)
+
+    def radius(dt):  # dt (S, G) -> spectral radius (S, G)
+        d = dt[..., None, None]
+        MK, MC = inv_mass[:, None] @ K[:, None], inv_mass[:, None] @ C[:, None]
+        B = eye - d * MC
+        A = np.concatenate([np.concatenate([eye - d * d * MK, d * B], -1), np.concatenate([-d * MK, B], -1)], -2)
+        return np.max(np.abs(np.linalg.eigvals(A)), axis=-1)
+
+    grid = upper[:, None] * np.linspace(1.0 / 32, 1.0, 32)[None, :]
+    bad = radius(grid) > 1.0 + 1e-6
+    first = np.where(bad.any(1), bad.argmax(1), -1)
+    hi = np.where(first >= 0, grid[np.arange(S), np.maximum(first, 0)], np.inf)
+    lo = np.where(first > 0, grid[np.arange(S), np.maximum(first - 1, 0)], 0.0)
+    found = np.isfinite(hi)
+    for _ in range(40):
+        mid = 0.5 * (lo + np.where(found, hi, 0.0))
+        unstable = radius(np.where(found, mid, 1.0)[:, None])[:, 0] > 1.0 + 1e-6
+        hi = np.where(found & unstable, mid, hi)
+        lo = np.where(found & ~unstable, mid, lo)
+    return np.where(found, lo, np.inf)
+
+
+def critical_time_step(radius, params: Params, rotation: bool = True, laws=None) -> float:
     """Damped stability limit of the stiffest contact under central differences [s]
-    (docs/physics.md §5): the smallest of the normal, tangential and rolling limits over the
+    (docs/physics.md §5): the smallest of the normal and the tangential-rolling limits over the
     contact kinds present (every pair of distinct radii, and particle-wall).
 
     * Normal: omega = sqrt(Kn/m*), zeta = NDAMP (1.041 sqrt(m*/Kn) at zeta = 0.7).
-    * Tangential: with rotation, the contact-point slip responds to a tangential force through
-      1/m1 + 1/m2 + r1^2/I1 + r2^2/I2 = 3.5/m* for solid spheres (I = 2/5 m r^2; a wall's terms are
-      zero), so the slip mode has mass m*/3.5: omega = sqrt(3.5 Kt/m*), and the dashpot
-      2 TDAMP sqrt(m* Kt) is a damping ratio TDAMP sqrt(3.5) of it (0.676 sqrt(m*/Kn) at SHEARK = 2/7,
-      TDAMP = 0.7). Without rotation (`rotation` False) the mass is m* and the ratio TDAMP.
-    * Rolling (with rotation): the rolling spring kr = 2.25 Kn mu_r^2 R_roll^2 on the rolling
-      inertia I1 I2/(I1 + I2) (a wall: I1 + m1 r1^2), zeta = rdamp, with mu_r = fricr and, if a
-      rolling lever L is set, also L / R_roll (the stiffer of the two conventions).
+    * Tangential and rolling, with rotation: one linear system per contact kind in the
+      translations along the slip and the spins of the two bodies (a wall: one body), with the
+      tangential spring Kt = SHEARK Kn and dashpot 2 TDAMP sqrt(m* Kt) on the contact-point slip
+      x1 - x2 - r1 th1 - r2 th2, and the rolling spring kr = 2.25 Kn mu_r^2 R_roll^2 and damper
+      2 rdamp sqrt(I_roll kr) on the relative rotation th1 - th2 (I_roll = i1 i2 / (i1 + i2),
+      i = 2/5 m r^2 + m r^2; a wall: i1); its leapfrog limit by the spectral radius of the one-step
+      map (`_leapfrog_limit`). The two springs share the spin, so the limit falls as mu_r grows:
+      0.676 sqrt(m*/Kn) for a wall contact without rolling resistance (SHEARK 2/7, TDAMP 0.7; the
+      slip mode has mass m*/3.5), 0.553 at mu_r = 0.3, 0.339 at 1, 0.257 at 1.5 (rdamp 0.3).
+      With the run's law table `laws` (`jaxdem.contact.laws.Laws`), mu_r and R_roll are the
+      table's (no rolling spring with the slot off); without it, the stiffest reading of the
+      parameters: pairs mu_r = fricr and, if a rolling lever L is set, L / R_roll; walls also
+      fricd and fricr_wall (the coefficients a wall entry may read).
+    * Without rotation (`rotation` False): the slip moves the pair's mass m*, one oscillator of
+      damping ratio TDAMP.
     """
     r = np.unique(np.asarray(radius, float))
     rr = r if r.size <= 16 else np.array([r.min(), r.max()])
@@ -87,31 +125,63 @@ def critical_time_step(radius, params: Params, rotation: bool = True) -> float:
     inertia = 0.4 * m * rr**2
     a, b = rr[:, None], rr[None, :]
     ma, mb = m[:, None], m[None, :]
-    ia, ib = inertia[:, None], inertia[None, :]
-    # Kinds: (Kn [N/m], m* [kg], R_roll [m], rolling inertia [kg m^2]) for every pair, then every wall contact.
+    # Kinds: every pair (i, j) of radii, then every wall contact.
     kn = np.concatenate([(k * a * k * b / (k * a + k * b) * normk).ravel(), k * rr * normk])
     mstar = np.concatenate([(ma * mb / (ma + mb)).ravel(), m])
-    r_roll = np.concatenate([(a * b / (a + b)).ravel(), rr])
-    i_roll = np.concatenate([(ia * ib / (ia + ib)).ravel(), inertia + m * rr**2])
     zn, zt, zr = float(params.NDAMP), float(params.TDAMP), float(params.rdamp)
     lim = min(_damped_limit(w, zn) for w in np.sqrt(kn / mstar))
-    slip = 3.5 if rotation else 1.0
     kt = float(params.SHEARK) * kn
-    lim = min(lim, min(_damped_limit(w, zt * math.sqrt(slip)) for w in np.sqrt(slip * kt / mstar)))
-    if rotation:
+    if not rotation:
+        return float(min(lim, min(_damped_limit(w, zt) for w in np.sqrt(kt / mstar))))
+    n_pair = a.size * b.size
+    r1 = np.concatenate([np.broadcast_to(a, (rr.size, rr.size)).ravel(), rr])
+    r2 = np.concatenate([np.broadcast_to(b, (rr.size, rr.size)).ravel(), np.zeros_like(rr)])
+    m1 = np.concatenate([np.broadcast_to(ma, (rr.size, rr.size)).ravel(), m])
+    m2 = np.concatenate([np.broadcast_to(mb, (rr.size, rr.size)).ravel(), np.ones_like(rr)])  # a wall: unused
+    wall = np.arange(r1.size) >= n_pair
+    # Rolling coefficient mu_r and R_roll per kind.
+    rolling = laws is None or laws.rolling_on
+    if laws is not None and rolling:
+        from .contact.mixing import rolling_coefficient
+
+        r_roll = np.concatenate([np.asarray(laws.entry("rolling").radius(a, b), float).ravel(), rr])
+        mu = np.concatenate([np.broadcast_to(np.asarray(rolling_coefficient(params, r_roll[:n_pair], laws), float),
+                                             (n_pair,)),
+                             np.broadcast_to(np.asarray(rolling_coefficient(params, rr, laws, wall=True), float),
+                                             rr.shape)])
+    else:
+        r_roll = np.concatenate([(a * b / (a + b)).ravel(), rr])
         lever = float(params.rolling_lever)
-        mu = np.maximum(float(params.fricr), lever / r_roll if lever > 0 else 0.0)
-        kr = 2.25 * kn * mu**2 * r_roll**2
-        lim = min(lim, min(_damped_limit(w, zr) for w in np.sqrt(kr / i_roll)))
-    return float(lim)
+        mu = np.maximum(float(params.fricr), lever / r_roll if lever > 0 else 0.0) * np.ones_like(r_roll)
+        mu[n_pair:] = np.maximum(mu[n_pair:], max(float(params.fricd), float(params.fricr_wall)))
+        if not rolling:
+            mu = np.zeros_like(mu)
+    i1, i2 = 0.4 * m1 * r1**2, 0.4 * m2 * r2**2
+    j1, j2 = i1 + m1 * r1**2, i2 + m2 * r2**2
+    i_roll = np.where(wall, j1, j1 * j2 / np.where(wall, 1.0, j1 + j2))
+    kr = 2.25 * kn * mu**2 * r_roll**2
+    # DOFs (x1, th1, x2, th2); a wall's second body is fixed (zero inverse mass and inertia).
+    g = np.stack([np.ones_like(r1), -r1, -np.ones_like(r1), -r2], -1)
+    h = np.stack([np.zeros_like(r1), np.ones_like(r1), np.zeros_like(r1), -np.ones_like(r1)], -1)
+    outer = lambda u: u[:, :, None] * u[:, None, :]
+    K = kt[:, None, None] * outer(g) + kr[:, None, None] * outer(h)
+    C = (2 * zt * np.sqrt(mstar * kt))[:, None, None] * outer(g) + (2 * zr * np.sqrt(i_roll * kr))[:, None, None] * outer(h)
+    inv_mass = np.zeros_like(K)
+    for d, v in enumerate((1.0 / m1, 1.0 / i1, np.where(wall, 0.0, 1.0 / m2),
+                           np.where(wall, 0.0, 1.0 / np.where(wall, 1.0, i2)))):
+        inv_mass[:, d, d] = v
+    w_max = np.sqrt(np.max(np.real(np.linalg.eigvals(inv_mass @ K)), axis=-1))
+    lim_t = _leapfrog_limit(inv_mass, K, C, 2.5 / w_max)
+    return float(min(lim, np.min(lim_t)))
 
 
-def resolve_params(params: Params, radius, rotation: bool = True) -> Params:
+def resolve_params(params: Params, radius, rotation: bool = True, laws=None) -> Params:
     """Validate `params` and fill in the default time step; refuse an unstable user time step
-    (`critical_time_step`; `rotation`: the run integrates rotations, the default)."""
+    (`critical_time_step`; `rotation`: the run integrates rotations, the default; `laws`: the
+    run's law table, else the stiffest reading of the rolling coefficients)."""
     validate_params(params)
     dt = float(params.dt)
-    crit = critical_time_step(radius, params, rotation)
+    crit = critical_time_step(radius, params, rotation, laws)
     if math.isnan(dt):
         dt = default_time_step(radius, params)
     if dt > crit:
@@ -275,7 +345,7 @@ def run(state: State, params: Params, config: Config, n_steps: int, *, chunk: in
     if n_steps < 0 or chunk < 1:
         raise ValueError(f"'n_steps' = {n_steps} must be >= 0 and 'chunk' = {chunk} >= 1")
     # Validates every field and refuses an unstable dt before anything is compiled.
-    params = resolve_params(params, state.radius, config.rotation)
+    params = resolve_params(params, state.radius, config.rotation, config.laws)
     check_range(state, params, config)
     config.check_params(params)
     stepper = Stepper(advance=lambda s, c, k: advance(s, params, c, k), grow=grow_capacity, n_particles=state.n)

@@ -225,3 +225,20 @@ def test_pngs(tmp_path):
     for p in (p1, p2):
         data = open(p, "rb").read()
         assert len(data) > 1000 and data[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_specimen_peak_skips_the_first_contact_spike():
+    """A curve with a spike at 0.15 % strain (the bar faces meeting the specimen) and the sand's
+    peak at 12 %: `peak` finds the spike, `specimen_peak` the sand and reports the spike apart."""
+    from jaxdem.shpb_analysis import TRANSIENT_STRAIN, specimen_peak
+
+    e = np.linspace(0.0, 0.2, 2001)
+    s = 4.5e6 * np.exp(-(((e - 0.0015) / 0.0004) ** 2)) + 2.4e6 * np.exp(-(((e - 0.12) / 0.05) ** 2))
+    assert sa.peak(s, e)[1] == pytest.approx(0.0015, abs=1e-4)
+    p = specimen_peak(s, e)
+    assert p["strain"] == pytest.approx(0.12, abs=1e-4) and p["stress"] == pytest.approx(2.4e6, rel=1e-3)
+    assert p["transient_stress"] == pytest.approx(4.5e6, rel=1e-2) and TRANSIENT_STRAIN == 0.005
+    with pytest.raises(ValueError, match="strain >= 0.5"):
+        specimen_peak(s[:10], e[:10], min_strain=0.5)
+    with pytest.raises(ValueError, match="min_strain"):
+        specimen_peak(s, e, min_strain=-1.0)

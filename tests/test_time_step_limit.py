@@ -20,8 +20,8 @@ R = 1.0e-4
 def _grain_on_plate(rotation: bool):
     jaxdem.enable_float64()
     # Sticking friction (no slip at the cap: the linear regime whose limit is derived), no rolling
-    # resistance (fricr 0: the tangential mode alone).
-    p = make_params(dtype=jnp.float64, frics=10.0, fricd=10.0, fric=10.0, fricr=0.0)
+    # resistance (fricr 0 and the wall's fricd 0: the tangential mode alone).
+    p = make_params(dtype=jnp.float64, frics=10.0, fricd=0.0, fric=10.0, fricr=0.0)
     m = 4.0 / 3.0 * math.pi * R**3 * float(p.density)
     kn = float(p.bulk_modulus()) * R * float(p.NORMK)
     press = 1e3 * m * 9.81  # pressed on the plate: the tangential spring stays under its cap
@@ -50,19 +50,51 @@ def test_bisected_tangential_limit_equals_the_refused_limit():
     for _ in range(12):
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if not _unstable(state, config, p, mid) else (lo, mid)
-    crit = simulate.critical_time_step(np.array([R]), p, rotation)
+    crit = simulate.critical_time_step(np.array([R]), p, rotation, config.laws)
     assert 0.5 * (lo + hi) == pytest.approx(crit, rel=0.02)
     # The refusal is at that limit.
-    simulate.resolve_params(p.replace(dt=0.99 * crit), np.array([R]), rotation)
+    simulate.resolve_params(p.replace(dt=0.99 * crit), np.array([R]), rotation, config.laws)
     with pytest.raises(ValueError, match="'dt'"):
-        simulate.resolve_params(p.replace(dt=1.01 * crit), np.array([R]), rotation)
+        simulate.resolve_params(p.replace(dt=1.01 * crit), np.array([R]), rotation, config.laws)
 
 
 def test_without_rotation_the_normal_limit_binds():
     """Rotation locked: the slip mode has the pair's mass m*, its limit (1.95 sqrt(m*/Kn) at
     SHEARK = 2/7) lies above the normal one, which is then the refused limit."""
+    from jaxdem.contact.laws import Laws
+
     p = make_params()
     r = np.array([R])
     t = math.sqrt(simulate._contact_scales(r, p)[0])
     assert simulate.critical_time_step(r, p, rotation=False) == pytest.approx(1.0413 * t, rel=1e-4)
-    assert simulate.critical_time_step(r, p) == pytest.approx(0.6763 * t, rel=1e-4)
+    assert simulate.critical_time_step(r, p, True, Laws(rolling="none")) == pytest.approx(0.6763 * t, rel=1e-4)
+    # The default wall rolls at fricd = 0.3 (coupled with the slip: 0.5525).
+    assert simulate.critical_time_step(r, p, True, Laws()) == pytest.approx(0.5525 * t, rel=1e-3)
+
+
+def test_bisected_wall_rolling_limit_equals_the_refused_limit():
+    """The wall's rolling spring (kr = 2.25 Kn fricd^2 r^2) and the tangential spring share the
+    grain's spin, so together they lower the limit (0.146 sqrt(m/Kn) at fricd = 3 against 0.676
+    without rolling resistance; two separate oscillators would give 0.391): bisected on a grain
+    pressed on a plate with a small spin, it equals the limit `critical_time_step` states with the
+    run's law table, and the table-free reading is not above it."""
+    jaxdem.enable_float64()
+    p = make_params(dtype=jnp.float64, frics=10.0, fricd=3.0, fric=10.0, fricr=0.0)
+    state, config, _, t = _grain_on_plate(True)
+    state = state.replace(velocity=jnp.zeros((1, 3)), angular_velocity=jnp.asarray([[0.0, 1.0, 0.0]]))
+
+    def unstable(dt):
+        s = simulate.advance(state, p.replace(dt=dt), config, jnp.asarray(4000, jnp.int32))
+        w = float(np.asarray(s.angular_velocity)[0, 1])
+        return not math.isfinite(w) or abs(w) > 1.0
+
+    crit = simulate.critical_time_step(np.array([R]), p, True, config.laws)
+    assert crit < 0.9 * simulate.critical_time_step(np.array([R]), p.replace(fricd=0.0), True, config.laws)
+    assert simulate.critical_time_step(np.array([R]), p, True) <= crit * (1 + 1e-12)
+    lo, hi = 0.05 * t, 1.0 * t
+    assert not unstable(lo) and unstable(hi)
+    for _ in range(12):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if not unstable(mid) else (lo, mid)
+    assert 0.5 * (lo + hi) == pytest.approx(crit, rel=0.02)
+    assert crit == pytest.approx(0.146 * t, rel=0.01)

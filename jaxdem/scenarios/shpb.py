@@ -296,14 +296,21 @@ def run_shpb(out: str, scale: str = "small", seed: int = 0, dtype: str = "float3
     hopkinson.deformed_png(runner.path("deformed_specimen.png"), snapshots, np.asarray(cs.dem.radius), su.t_arrive,
                            su.R, su.L, sv["tube_overlap"])
     rho = np.hypot(*np.asarray(cs.dem.position)[:, :2].T)
-    pk3, pkd = peaks["3-wave"], peaks["direct (mean of faces)"]
+    sp = a["specimen_peaks"]
+    sp3, spd = sp["3-wave"], sp["direct (mean of faces)"]
+    nan_none = lambda v: None if not math.isfinite(v) else v
     summary = {
         **runner.header(), "particle_count": cs.n, "time_step_s": su.dt, "time_step_dem_default_s": su.dt_dem,
         "time_step_fem_stable_s": su.dt_fem / sv["fem_time_step_factor"], "parameters": params.to_dict(config.laws),
         "scenario_parameters": sv, "specimen": su.prep, "fem": su.fem_info, "saturation": sv["saturation"],
         "VOL": su.vol, "coordination_number_used": su.nc if su.wet else None, "bar_wave_speed_m_per_s": su.c0,
-        "peak_stress_MPa": pk3[0] / 1e6, "strain_at_peak": pk3[1],
-        "peak_stress_direct_MPa": pkd[0] / 1e6, "strain_at_peak_direct": pkd[1],
+        # The specimen's peaks (strain >= peak_min_strain): the first-contact spike is not the sand.
+        "peak_stress_MPa": nan_none(sp3["stress"] / 1e6), "strain_at_peak": nan_none(sp3["strain"]),
+        "peak_stress_direct_MPa": nan_none(spd["stress"] / 1e6), "strain_at_peak_direct": nan_none(spd["strain"]),
+        "transient_peak_MPa": nan_none(sp3["transient_stress"] / 1e6),
+        "peak_min_strain": shpb_analysis.TRANSIENT_STRAIN,
+        "specimen_peaks_MPa": {k: {"stress_MPa": nan_none(v["stress"] / 1e6), "strain": nan_none(v["strain"])}
+                               for k, v in sp.items()},
         "peaks_MPa": {k: {"stress_MPa": v[0] / 1e6, "strain": v[1]} for k, v in peaks.items()},
         "equilibrium_ratio_mean_abs_loading": a["equilibrium_mean_abs_loading"],
         "max_strain_rate_3wave_per_s": float(np.nanmax(a["analysis"]["strain_rate_3wave"])),
