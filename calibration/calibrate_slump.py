@@ -193,6 +193,9 @@ def main(argv=None):
     ap.add_argument("--fix", default=None,
                     help="other Params values held fixed during every lift, e.g. frics=1.5 (the static wall limit; "
                          "default: the paper's Table 3). The columns are prepared at the defaults either way")
+    ap.add_argument("--seed-noise", action="store_true",
+                    help="weight the loss by sqrt(sigma_experiment^2 + se_seed^2), se_seed the "
+                         "ensemble mean's standard error at the start (one more evaluation; cal.noise_weighted_sigma)")
     ap.add_argument("--scale", default="mid", choices=("mid", "reduced"),
                     help="mid: the paper's tube, grains x 2 (default); reduced: tube and fill halved as well (the "
                          "stored fits)")
@@ -250,6 +253,12 @@ def main(argv=None):
     cache = os.path.join(a.out, "evaluations")  # every member run: a rerun of the command replays them
     model = slump.SlumpEnsemble(prep, fixed=fixed, progress=True, cache=cache)
     target, sigma = targets(prep.sv)
+    noise = None
+    if a.seed_noise:
+        if speeds:
+            raise ValueError("--seed-noise applies to one lift speed (the real and grid stages)")
+        sigma, noise = cal.noise_weighted_sigma(model, init_d, sigma)
+        print(f"[seed noise] at {noise['at']}: se {noise['seed_standard_error']} -> sigma {sigma}", file=sys.stderr)
     if speeds:
         # One model per speed on the same columns (common random numbers across speeds).
         model = cal.StackedModel([slump.SlumpEnsemble(prep.with_lift(lift_speed=v, settle_s=a.settle_ms * 1e-3),
@@ -266,7 +275,7 @@ def main(argv=None):
              "scaled": scaled + f"measured {a.settle_ms:g} ms after the tube has cleared the pile"
                        + (f"; lifted with {fixed} (columns prepared at the defaults)" if fixed else "")
                        + (f"; laws {laws}" if laws else ""),
-             "fixed_during_lift": fixed}
+             "fixed_during_lift": fixed, "loss_weights": noise or "experiment only"}
     print(f"[prepare] {prep.describe()['grains_per_seed']} grains, {prep.n_steps} lift steps, {prep_s:.0f} s",
           file=sys.stderr)
     if "study" in stages:

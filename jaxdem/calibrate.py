@@ -194,6 +194,27 @@ class _JvpCarry(tuple):
 
 
 # ------------------------------------------------------------------ objective and gradients
+def noise_weighted_sigma(model, theta: dict, sigma: dict) -> tuple[dict, dict]:
+    """The loss weights of an ensemble fit with the seed noise added to the experiment's.
+
+    Evaluates `model` (names = model.names, outputs in the order of `sigma`'s keys) once at
+    `theta`; the ensemble mean's standard error per output is se_k = sd_k / sqrt(M) over the M
+    members (sample sd), and the weight of output k becomes sigma_k' = sqrt(sigma_k^2 + se_k^2), so
+    a difference within the seed noise of the simulated mean is not counted against the fit.
+    Returns (sigma', {"sigma_experiment", "seed_standard_error", "at", "members"}).
+    """
+    th = np.array([float(theta[k]) for k in model.names])
+    y = np.asarray(model.evaluate(th), float)
+    if y.ndim != 2 or y.shape[1] != len(sigma):
+        raise ValueError(f"model outputs of shape {y.shape} do not match the {len(sigma)} weights {list(sigma)}")
+    if y.shape[0] < 2:
+        raise ValueError(f"the seed noise needs at least 2 members, the model has {y.shape[0]}")
+    se = y.std(axis=0, ddof=1) / math.sqrt(y.shape[0])
+    out = {k: float(math.hypot(float(sigma[k]), float(e))) for k, e in zip(sigma, se)}
+    return out, {"sigma_experiment": dict(sigma), "seed_standard_error": dict(zip(sigma, se.tolist())),
+                 "at": dict(zip(model.names, th.tolist())), "members": y.tolist()}
+
+
 def weighted_loss(y, target, sigma) -> float:
     """sum_k ((y_k - target_k) / sigma_k)^2."""
     y, t, s = (np.asarray(a, float) for a in (y, target, sigma))

@@ -4,6 +4,7 @@ parameters by the optax loop (on a model with a known answer; the slump's own sy
 is in calibration/results, see calibration/README.md)."""
 
 import functools
+import math
 
 import jax.numpy as jnp
 import numpy as np
@@ -242,3 +243,20 @@ def test_evaluation_cache_replays_member_runs_exactly(tiny, tmp_path):
     c.evaluate(th)
     assert c.cache_hits == 0
     assert dataclasses.replace(short, n_steps=301).fingerprint() != short.fingerprint()
+
+
+def test_noise_weighted_sigma_adds_the_standard_error_of_the_mean():
+    """Members (3, 1) and (5, 3) around (4, 2): sd sqrt(2) each, se = 1 for two members, so the
+    weights 0.3 and 0.9 become sqrt(1.09) and sqrt(1.81)."""
+
+    class Two:
+        names = ("fricr", "fricd")
+
+        def evaluate(self, theta):
+            return np.array([[3.0, 1.0], [5.0, 3.0]]) + 0.0 * theta.sum()
+
+    sig, info = cal.noise_weighted_sigma(Two(), {"fricr": 0.1, "fricd": 0.3}, {"H_mm": 0.3, "angle_deg": 0.9})
+    assert sig == pytest.approx({"H_mm": math.sqrt(1.09), "angle_deg": math.sqrt(1.81)})
+    assert info["seed_standard_error"] == pytest.approx({"H_mm": 1.0, "angle_deg": 1.0})
+    with pytest.raises(ValueError, match="weights"):
+        cal.noise_weighted_sigma(Two(), {"fricr": 0.1, "fricd": 0.3}, {"H_mm": 0.3})

@@ -144,12 +144,14 @@ def calibration_target(sv: dict) -> tuple[dict, dict]:
 
 
 def calibrate_slump(out: str, init: dict | None = None, seeds=(0, 1, 2, 3), max_iter: int = 8, fd_rel: float = 0.25,
-                    scale: str = "mid", progress: bool = True, **overrides) -> dict:
+                    scale: str = "mid", progress: bool = True, seed_noise: bool = True, **overrides) -> dict:
     """Fit (fricr, fricd) to the slump target with optax: CRN central FD of the ensemble mean, adam
     on the logit box, lr 0.5 x 0.9^k, fitted = mean of the last half of the iterates; writes
     `out/summary.json` after every iteration and every member run to `out/evaluations/` (the same
     call after an interruption replays them and continues). scale: a name of `CALIBRATION_SCALES`
-    ("mid", "reduced") or a slump scale ("small", "full"); `overrides`: slump fields and Params."""
+    ("mid", "reduced") or a slump scale ("small", "full"); `overrides`: slump fields and Params.
+    seed_noise: weight the loss by the experiment's sigma and the ensemble mean's seed noise at
+    `init` together (`calibrate.noise_weighted_sigma`; needs two or more seeds)."""
     import optax
 
     from .. import calibrate as cal
@@ -166,8 +168,13 @@ def calibrate_slump(out: str, init: dict | None = None, seeds=(0, 1, 2, 3), max_
     sched = optax.exponential_decay(0.5, transition_steps=1, decay_rate=0.9)
     os.makedirs(out, exist_ok=True)
     model = SlumpEnsemble(prep, progress=progress, cache=os.path.join(out, "evaluations"))
-    return cal.calibrate(model, target, sigma, init or {"fricr": 0.1, "fricd": 0.3}, CALIBRATION_BOUNDS,
+    init = init or {"fricr": 0.1, "fricd": 0.3}
+    noise = None
+    if seed_noise and len(seeds) > 1:
+        sigma, noise = cal.noise_weighted_sigma(model, init, sigma)
+    return cal.calibrate(model, target, sigma, init, CALIBRATION_BOUNDS,
                          method="crn_fd", fd_steps={"fricr": fd_rel, "fricd": fd_rel}, learning_rate=sched,
                          optimizer=optax.adam(sched), max_iter=max_iter, loss_tol=0.25,
                          out=os.path.join(out, "summary.json"), progress=progress,
-                         extra={"scale": {"name": scale, **prep.describe()}, "seeds": list(seeds)})
+                         extra={"scale": {"name": scale, **prep.describe()}, "seeds": list(seeds),
+                                "loss_weights": noise or "experiment only"})
