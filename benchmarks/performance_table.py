@@ -27,7 +27,7 @@ PEND = "<!-- end of precision table -->"
 #: The precision check on a slump (results/precision/slump_mid_NAME.json), made by
 #: jaxdem run slump --scale full --set size_scale=2 --set youngs_modulus=70e6 --set lift_speed=0.1
 #:   --set max_time=0.3 --set fricr=0.4 --set fricd=1.5 --set rolling_wall=same --set wall_sliding=static_dynamic
-#:   --precision P [--seed 1] --out runs/slump_mid_NAME   (the earlier wall reading, docs/physics.md §3)
+#:   --precision P [--seed 1] --out runs/slump_mid_NAME   (the paper-text wall reading, docs/physics.md §3)
 PRECISION_RUNS = ("mixed", "float64", "mixed_seed1", "float64_seed1")
 #: Two seeds of the same slump (float32, an earlier build): the seed noise it is compared with.
 SEED_PAIR = ("slump_mid_soft_fricr0.4_fricd1.5_rest", "slump_mid_soft_fricr0.4_fricd1.5_rest_seed1")

@@ -201,7 +201,7 @@ def main(argv=None):
                          "stored fits)")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="a slump scenario field for the preparation and every lift, e.g. rolling_wall=same "
-                         "(repeatable; the stored fits name the earlier wall reading: rolling_wall=same, "
+                         "(repeatable; the stored fits name the paper-text wall reading: rolling_wall=same, "
                          "wall_sliding=static_dynamic)")
     a = ap.parse_args(argv)
     _load()

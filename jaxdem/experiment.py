@@ -105,7 +105,7 @@ def law_fields(what: str) -> dict[str, Field]:
                                   "fricr_wall)", choices=tuple(ROLLING_WALL)),
             "wall_sliding": Field("frics", "frics", "-", "grain-wall sliding: 'frics' (Coulomb at frics) or "
                                   "'static_dynamic' (stick up to frics, slide at fricd; with rolling_wall=same: the "
-                                  "earlier reading of the paper's wall)", choices=tuple(WALL_SLIDING))}
+                                  "paper-text reading of its wall)", choices=tuple(WALL_SLIDING))}
 
 
 def laws_of(sv: dict, **slots) -> dict:

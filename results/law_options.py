@@ -1,7 +1,7 @@
 """How much each contact-law option moves the mid-scale slump pile (docs/results.md, "Law options").
 
 The mid-scale slump (the paper's tube, grains x 2, E 70 MPa, lift 0.1 m/s, the paper's Table 3
-values, the earlier wall reading) is run once per option of the law table and seed, and the
+values, the paper-text wall reading) is run once per option of the law table and seed, and the
 piles' height, flank angle, base angle and profile exponent are collected with their seed
 spread:
 
@@ -24,7 +24,7 @@ import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
-#: The common set-up: the mid-scale slump at the paper's values, under the earlier wall reading
+#: The common set-up: the mid-scale slump at the paper's values, under the paper-text wall reading
 #: (frics static, fricd sliding, the wall rolling at fricr) that the LIGGGHTS comparison used.
 BASE = {"size_scale": 2.0, "youngs_modulus": 70e6, "lift_speed": 0.1, "max_time": 0.3,
         "rolling_wall": "same", "wall_sliding": "static_dynamic"}

@@ -14,7 +14,7 @@ from jaxdem.state import make_state
 from helpers import BOX, incline
 
 R = 2e-4
-# The earlier reading of the paper's wall: stick up to frics, slide at fricd, roll at fricr.
+# The paper-text reading of the paper's wall: stick up to frics, slide at fricd, roll at fricr.
 EARLIER = dict(rolling_wall="same", wall_sliding="static_dynamic")
 
 

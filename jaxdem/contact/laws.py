@@ -209,7 +209,7 @@ class Laws:
         surface-coupling FRICD, docs/physics.md §3), "same" (grain-grain coefficient or lever with
         R_roll = r_p) or "own" (Mr = fricr_wall r_p FN).
       wall_sliding: `WALL_SLIDING` entry: "frics" (default; Coulomb at frics, the card's FRICS) or
-        "static_dynamic" (stick up to frics, slide at fricd: the paper's text). The earlier reading
+        "static_dynamic" (stick up to frics, slide at fricd: the paper's text). The paper-text reading
         of the paper's wall is Laws(rolling_wall="same", wall_sliding="static_dynamic").
       capillary: `CAPILLARY` entry: "none" (default), "lsdyna" (eq. 11 acting by distance, as
         LS-DYNA), "rabinovich" (with the contact-line term), "*_on_contact" (bridges formed on
@@ -237,7 +237,7 @@ class Laws:
         if self.rolling_wall == "fricd" and self.wall_sliding == "static_dynamic":
             raise ValueError("Laws field 'rolling_wall' = 'fricd' with wall_sliding = 'static_dynamic' would read "
                              "fricd as both the wall's rolling and its sliding coefficient; pick rolling_wall "
-                             "'same' or 'own' (the earlier reading) or wall_sliding 'frics'")
+                             "'same' or 'own' (the paper-text reading) or wall_sliding 'frics'")
 
     def slots(self) -> dict[str, str]:
         """Slot -> entry name."""
