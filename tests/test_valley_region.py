@@ -3,6 +3,7 @@ import importlib.util
 import os
 
 import numpy as np
+import pytest
 
 HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 _spec = importlib.util.spec_from_file_location("valley_region", os.path.join(HERE, "calibration", "valley_region.py"))
@@ -38,3 +39,25 @@ def test_surface_recovers_noise_and_region_follows_the_valley():
     assert not r["points"]["across"]["inside_2sigma"]
     lo, hi = r["fricd_interval_by_fricr"]["0.5"]
     assert lo < 0.06 < hi and hi < 0.3
+
+
+def test_evaluations_tool_groups_member_runs_by_point(tmp_path):
+    """calibration/evaluations.py: member runs of one point become its mean and standard error;
+    a point missing a member is left out."""
+    import json
+
+    spec = importlib.util.spec_from_file_location("evaluations", os.path.join(HERE, "calibration", "evaluations.py"))
+    ev = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ev)
+    d = tmp_path / "evaluations"
+    d.mkdir()
+    recs = [({"fricr": 0.1, "fricd": 0.3}, 0, [4.0, 14.0]), ({"fricr": 0.1, "fricd": 0.3}, 1, [5.0, 16.0]),
+            ({"fricr": 0.2, "fricd": 0.3}, 0, [6.0, 20.0])]
+    for n, (th, k, y) in enumerate(recs):
+        hard = {"pile_height_mm": y[0], "angle_of_repose_deg": y[1], "base_angle_deg": y[1] + 1, "profile_exponent": 1.0}
+        (d / f"{n}.json").write_text(json.dumps({"theta": th, "member": k, "fixed": {}, "outputs": y, "hard": hard}))
+    rows = ev.points(ev.read(str(tmp_path)))
+    assert len(rows) == 1 and rows[0]["members"] == 2
+    assert rows[0]["outputs"][0]["mean"] == pytest.approx(4.5) and rows[0]["outputs"][0]["se"] == pytest.approx(0.5)
+    assert rows[0]["hard"]["base_angle_deg"]["mean"] == pytest.approx(16.0)
+    assert len(ev.points(ev.read(str(tmp_path)), members=1)) == 1
