@@ -304,9 +304,12 @@ def run_shpb(out: str, scale: str = "small", seed: int = 0, dtype: str = "float3
         "time_step_fem_stable_s": su.dt_fem / sv["fem_time_step_factor"], "parameters": params.to_dict(config.laws),
         "scenario_parameters": sv, "specimen": su.prep, "fem": su.fem_info, "saturation": sv["saturation"],
         "VOL": su.vol, "coordination_number_used": su.nc if su.wet else None, "bar_wave_speed_m_per_s": su.c0,
-        # The specimen's peaks (strain >= peak_min_strain): the first-contact spike is not the sand.
-        "peak_stress_MPa": nan_none(sp3["stress"] / 1e6), "strain_at_peak": nan_none(sp3["strain"]),
+        # The specimen's peak: the bar faces' mean stress against the gap strain (exact in a
+        # simulation, no wave separation), from peak_min_strain on. The gauge-based 3-wave estimate
+        # carries the first-contact spike and its decay over the first percent of strain.
+        "peak_stress_MPa": nan_none(spd["stress"] / 1e6), "strain_at_peak": nan_none(spd["strain"]),
         "peak_stress_direct_MPa": nan_none(spd["stress"] / 1e6), "strain_at_peak_direct": nan_none(spd["strain"]),
+        "peak_stress_3wave_MPa": nan_none(sp3["stress"] / 1e6), "strain_at_peak_3wave": nan_none(sp3["strain"]),
         "transient_peak_MPa": nan_none(sp3["transient_stress"] / 1e6),
         "peak_min_strain": shpb_analysis.TRANSIENT_STRAIN,
         "specimen_peaks_MPa": {k: {"stress_MPa": nan_none(v["stress"] / 1e6), "strain": nan_none(v["strain"])}
