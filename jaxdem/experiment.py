@@ -651,18 +651,17 @@ def _member(batch, k):
 
 
 def figure(*args, **kwargs):
-    """A matplotlib (figure, axes) on the Agg backend (no display needed)."""
-    import matplotlib
+    """A matplotlib (figure, axes) drawn off screen: a `matplotlib.figure.Figure` that pyplot does
+    not know, so neither the global backend nor a notebook's inline figures are touched. Arguments
+    as `pyplot.subplots` (figsize, dpi and the grid)."""
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt.subplots(*args, **kwargs)
+    fig = Figure(**{k: kwargs.pop(k) for k in ("figsize", "dpi") if k in kwargs})
+    return fig, fig.subplots(*args, **kwargs)
 
 
 def side_view_png(path: str, position, radius, active=None, title: str = "", xlim=None, zlim=None) -> None:
     """Side view (x-z projection) of the grains, drawn to scale, as PNG; colour = depth y [mm]."""
-    import matplotlib.pyplot as plt
     from matplotlib.collections import EllipseCollection
 
     x = np.asarray(position) * 1e3
@@ -684,12 +683,10 @@ def side_view_png(path: str, position, radius, active=None, title: str = "", xli
     fig.colorbar(ec, ax=ax, label="y [mm] (depth)")
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)
 
 
 def top_view_png(path, position, radius, active, extent: float, title: str = "") -> None:
     """Top view of the grains in an `extent` x `extent` [m] square around the axis, as PNG."""
-    import matplotlib.pyplot as plt
     from matplotlib.collections import EllipseCollection
 
     x, r = np.asarray(position) * 1e3, np.asarray(radius) * 1e3
@@ -703,4 +700,4 @@ def top_view_png(path, position, radius, active, extent: float, title: str = "")
     ax.set_xlim(-h, h); ax.set_ylim(-h, h); ax.set_aspect("equal")
     ax.set_facecolor("#c8ccd0")
     ax.set_xlabel("x [mm]"); ax.set_ylabel("y [mm]"); ax.set_title(title)
-    fig.tight_layout(); fig.savefig(path); plt.close(fig)
+    fig.tight_layout(); fig.savefig(path)

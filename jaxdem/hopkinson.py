@@ -119,14 +119,12 @@ def record(cs, params, coupling, config, probes, n_steps: int, dem_active: bool,
 
 def deformed_png(path, snapshots, r, t0, R, L, ov):
     """Axial slices of the specimen at the `snapshots` {k: (time [s], positions [m], active)}."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from matplotlib.collections import EllipseCollection
+    from matplotlib.figure import Figure
 
     keys = sorted(snapshots)
-    fig, axes = plt.subplots(1, max(1, len(keys)), figsize=(4 * max(1, len(keys)), 4), dpi=110, squeeze=False)
+    fig = Figure(figsize=(4 * max(1, len(keys)), 4), dpi=110)  # off screen: pyplot and its backend untouched
+    axes = fig.subplots(1, max(1, len(keys)), squeeze=False)
     for ax, k in zip(axes[0], keys):
         t, x, act = snapshots[k]
         sl = act & (np.abs(x[:, 1]) < 2 * r.max())  # a slice through the axis
@@ -136,4 +134,4 @@ def deformed_png(path, snapshots, r, t0, R, L, ov):
         ax.axhline(R * 1e3, color="k", lw=0.5); ax.axhline(-R * 1e3, color="k", lw=0.5)
         ax.set_xlim(-ov * 1e3, (L + ov) * 1e3); ax.set_ylim(-R * 1.4e3, R * 1.4e3); ax.set_aspect("equal")
         ax.set_title(f"t = {(t - t0) * 1e6:.0f} us after arrival"); ax.set_xlabel("z [mm]"); ax.set_ylabel("x [mm]")
-    fig.tight_layout(); fig.savefig(path); plt.close(fig)
+    fig.tight_layout(); fig.savefig(path)

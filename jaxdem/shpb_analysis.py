@@ -306,20 +306,19 @@ def specimen_peak(stress, strain, min_strain: float = TRANSIENT_STRAIN) -> dict:
 
 # ----------------------------------------------------------------------------- pictures
 
-def _pyplot():
-    import matplotlib
+def _figure(**kwargs):
+    """(figure, axes) drawn off screen: a `matplotlib.figure.Figure` that pyplot does not know (the
+    global backend and a notebook's inline figures stay as they are)."""
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    fig = Figure(**kwargs)
+    return fig, fig.subplots()
 
 
 def stress_strain_png(path: str, curves: dict, title: str = "") -> str:
     """Stress-strain plot like paper Fig. 10 as PNG: `curves` maps label -> (strain [-],
     stress [Pa]); drawn as strain [%] vs stress [MPa]. Returns `path`."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6, 4.5), dpi=120)
+    fig, ax = _figure(figsize=(6, 4.5), dpi=120)
     for label, (strain, stress) in curves.items():
         ax.plot(100.0 * np.asarray(strain, float), 1e-6 * np.asarray(stress, float), label=str(label))
     ax.set_xlabel("strain [%]")
@@ -332,7 +331,6 @@ def stress_strain_png(path: str, curves: dict, title: str = "") -> str:
     ax.set_title(title)
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)
     return path
 
 
@@ -340,8 +338,7 @@ def gauge_png(path: str, t, signals: dict, title: str = "") -> str:
     """Strain-gauge signals as PNG: `t` [s] (T,), `signals` maps label -> strain [-] (T,); drawn
     as time [us] vs microstrain (compression positive). Returns `path`."""
     t = _time_axis("t", t)
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4), dpi=120)
+    fig, ax = _figure(figsize=(7, 4), dpi=120)
     for label, sig in signals.items():
         ax.plot(1e6 * t, 1e6 * _signal(f"signals[{label!r}]", sig, t.shape, "-"), label=str(label))
     ax.set_xlabel("time [us]")
@@ -352,7 +349,6 @@ def gauge_png(path: str, t, signals: dict, title: str = "") -> str:
     ax.set_title(title)
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)
     return path
 
 

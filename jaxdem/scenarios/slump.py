@@ -218,5 +218,3 @@ def _profile_png(path, obs):
     ax.axvspan(w[0], w[1], alpha=0.2, label=f"flank fit: {obs['angle_of_repose_deg']:.1f} deg")
     ax.set_xlabel("radius [mm]"); ax.set_ylabel("surface height [mm]"); ax.legend()
     fig.tight_layout(); fig.savefig(path)
-    import matplotlib.pyplot as plt
-    plt.close(fig)
