@@ -74,10 +74,10 @@ def _leapfrog_limit(inv_mass, K, C, upper) -> np.ndarray:
     them on 32 points, then bisected). Returns (S,) [s] (inf where none of the scan is unstable)."""
     S, n = K.shape[0], K.shape[-1]
     eye = np.eye(n)
+    MK, MC = (inv_mass @ K)[:, None], (inv_mass @ C)[:, None]  # (S, 1, n, n), once for every dt
 
     def radius(dt):  # dt (S, G) -> spectral radius (S, G)
         d = dt[..., None, None]
-        MK, MC = inv_mass[:, None] @ K[:, None], inv_mass[:, None] @ C[:, None]
         B = eye - d * MC
         A = np.concatenate([np.concatenate([eye - d * d * MK, d * B], -1), np.concatenate([-d * MK, B], -1)], -2)
         return np.max(np.abs(np.linalg.eigvals(A)), axis=-1)
