@@ -199,6 +199,9 @@ def main(argv=None):
     ap.add_argument("--scale", default="mid", choices=("mid", "reduced"),
                     help="mid: the paper's tube, grains x 2 (default); reduced: tube and fill halved as well (the "
                          "stored fits)")
+    ap.add_argument("--angle", default="flank", choices=("flank", "base"),
+                    help="angle compared with the experiment's 21.3 deg: flank (the fit of the radial profile "
+                         "between 0.2 and 0.8 of the top) or base (atan(H / R99)); default %(default)s")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="a slump scenario field for the preparation and every lift, e.g. rolling_wall=same "
                          "(repeatable; the stored fits name the paper-text wall reading: rolling_wall=same, "
@@ -251,7 +254,7 @@ def main(argv=None):
                                  **{**base, **laws})
     prep_s = time.perf_counter() - clock
     cache = os.path.join(a.out, "evaluations")  # every member run: a rerun of the command replays them
-    model = slump.SlumpEnsemble(prep, fixed=fixed, progress=True, cache=cache)
+    model = slump.SlumpEnsemble(prep, fixed=fixed, progress=True, cache=cache, angle=a.angle)
     target, sigma = targets(prep.sv)
     noise = None
     if a.seed_noise:
@@ -262,7 +265,7 @@ def main(argv=None):
     if speeds:
         # One model per speed on the same columns (common random numbers across speeds).
         model = cal.StackedModel([slump.SlumpEnsemble(prep.with_lift(lift_speed=v, settle_s=a.settle_ms * 1e-3),
-                                                      fixed=fixed, progress=True, cache=cache)
+                                                      fixed=fixed, progress=True, cache=cache, angle=a.angle)
                                   for v in speeds])
         sigma = {f"{k}@{v:g}m/s": sigma[k] for v in speeds for k in sigma}
         target = {f"{k}@{v:g}m/s": target[k] for v in speeds for k in target}
@@ -275,7 +278,7 @@ def main(argv=None):
              "scaled": scaled + f"measured {a.settle_ms:g} ms after the tube has cleared the pile"
                        + (f"; lifted with {fixed} (columns prepared at the defaults)" if fixed else "")
                        + (f"; laws {laws}" if laws else ""),
-             "fixed_during_lift": fixed, "loss_weights": noise or "experiment only"}
+             "fixed_during_lift": fixed, "loss_weights": noise or "experiment only", "angle": a.angle}
     print(f"[prepare] {prep.describe()['grains_per_seed']} grains, {prep.n_steps} lift steps, {prep_s:.0f} s",
           file=sys.stderr)
     if "study" in stages:

@@ -556,6 +556,9 @@ class Ensemble:
         regrown neighbour capacity). States of cached members are not kept (`last_states`).
         The key does not cover the code that steps the members: a cache made before a change of
         the laws or the integrator must not be reused.
+      observe_key: Optional name of `observe`, added to the cache key: a model whose outputs can
+        be chosen (the slump's angle reading) names every choice but its default, so that a cache
+        never returns one observation for another.
       progress: One line per member run (stderr).
 
     Counts every member run in `simulations` (cached ones included: the fit's budget is the
@@ -565,9 +568,11 @@ class Ensemble:
     """
 
     def __init__(self, prepared: Prepared, observe: Callable, names=("fricr", "fricd"), fixed: dict | None = None,
-                 hard: Callable | None = None, progress: bool = False, cache: str | None = None):
+                 hard: Callable | None = None, progress: bool = False, cache: str | None = None,
+                 observe_key: str | None = None):
         self.prepared = prepared
         self.observe = observe
+        self.observe_key = observe_key
         self.names = tuple(names)
         self.fixed = dict(fixed or {})
         self.hard = hard
@@ -585,9 +590,11 @@ class Ensemble:
 
         if self._fingerprint is None:
             self._fingerprint = self.prepared.fingerprint()
-        key = json.dumps({"prepared": self._fingerprint, "fixed": {n: float(v) for n, v in sorted(self.fixed.items())},
-                          "theta": {n: float(v).hex() for n, v in zip(self.names, np.asarray(theta, float))},
-                          "member": int(k)}, sort_keys=True)
+        key = {"prepared": self._fingerprint, "fixed": {n: float(v) for n, v in sorted(self.fixed.items())},
+               "theta": {n: float(v).hex() for n, v in zip(self.names, np.asarray(theta, float))}, "member": int(k)}
+        if self.observe_key is not None:
+            key["observe"] = self.observe_key
+        key = json.dumps(key, sort_keys=True)
         return os.path.join(self.cache, hashlib.sha256(key.encode()).hexdigest()[:32] + ".json")
 
     def _member_outputs(self, theta, k: int):

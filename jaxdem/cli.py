@@ -98,6 +98,9 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--init", default="fricr=0.1,fricd=0.3", help="starting point, e.g. fricr=0.3,fricd=0.1")
     cal.add_argument("--seeds", default="0,1,2,3", help="comma-separated specimen seeds of the ensemble")
     cal.add_argument("--max-iter", type=int, default=8, help="optimiser iterations")
+    cal.add_argument("--angle", choices=["flank", "base"], default="flank",
+                     help="angle compared with the experiment's 21.3 deg: the flank fit of the profile or "
+                          "atan(H / R99) (default %(default)s)")
     cal.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a parameter (repeatable)")
     cal.add_argument("--out", required=True, help="output folder")
     cal.add_argument("--quiet", action="store_true")
@@ -182,6 +185,7 @@ def main(argv=None) -> int:
                 raise ValueError("--seeds needs at least one seed")
             summary = slump_calibration.calibrate_slump(args.out, init={"fricr": 0.1, "fricd": 0.3, **init}, seeds=seeds,
                                             max_iter=args.max_iter, scale=args.scale, progress=not args.quiet,
+                                            angle=args.angle,
                                             **parse_sets(args.set))
             print(json.dumps({k: summary.get(k) for k in ("target", "initial", "fitted", "achieved", "gradient_method",
                                                           "simulations")}, indent=1, default=str))

@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 __all__ = ["surface_tops", "pile_height", "radial_profile", "angle_of_repose", "equal_volume_cone_angle",
-           "footprint_radius", "profile_exponent",
+           "footprint_radius", "soft_footprint_radius", "profile_exponent",
            "coordination_number",
            "capillary_binding_energy",
            "packing_fraction_cylinder", "column_height"]
@@ -282,6 +282,27 @@ def soft_angle_of_repose(centres, heights, mass, lo: float = 0.2, hi: float = 0.
     hm = jnp.sum(w * h) / wsum
     slope = jnp.sum(w * (c - cm) * (h - hm)) / jnp.sum(w * (c - cm) ** 2)
     return jnp.degrees(jnp.arctan(-slope))
+
+
+def soft_footprint_radius(position, radius, active, fraction: float = 0.99):
+    """Differentiable footprint radius [m] (jax): the `fraction` [-] quantile of the grains' outer
+    radial edges (centre distance from the z axis + radius [m]) weighted by grain volume, as
+    `footprint_radius`, but interpolated linearly between neighbouring edges so that it moves
+    continuously with the positions. Inactive grains get no weight. Args: positions [m] (N, 3),
+    radii [m] (N,), active (N,)."""
+    import jax.numpy as jnp
+
+    x = jnp.asarray(position)
+    r = jnp.asarray(radius)
+    edge = jnp.sqrt(x[:, 0] ** 2 + x[:, 1] ** 2 + 1e-30) + r
+    w = jnp.where(jnp.asarray(active), r**3, 0.0)
+    # Inactive grains are moved past every real edge, so they sit at the end of the order with zero weight.
+    edge = jnp.where(jnp.asarray(active), edge, jnp.max(edge) + 1.0)
+    order = jnp.argsort(edge)
+    e, cw = edge[order], jnp.cumsum(w[order])
+    # Midpoint rule: grain k's volume is centred on its edge, so the quantile interpolates between edges.
+    mid = (cw - 0.5 * w[order]) / cw[-1]
+    return jnp.interp(fraction, mid, e)
 
 
 def soft_pile_height(position, radius, active, centre_radius: float, temperature: float, edge_softness: float):

@@ -245,6 +245,32 @@ def test_evaluation_cache_replays_member_runs_exactly(tiny, tmp_path):
     assert dataclasses.replace(short, n_steps=301).fingerprint() != short.fingerprint()
 
 
+def test_base_angle_reading_is_atan_H_over_R99_and_cached_apart(tiny, tmp_path):
+    """angle="base" gives (H, atan(H / R99)) with the soft R99 of the final state; its member runs
+    are cached under their own key (the flank model's file is never read for it)."""
+    import dataclasses
+
+    from jaxdem import measure
+    from jaxdem.scenarios import slump_calibration as slump
+
+    short = dataclasses.replace(tiny, n_steps=300)
+    th = np.array([0.2, 0.4])
+    flank = slump.SlumpEnsemble(short, cache=str(tmp_path))
+    yf = flank.evaluate(th)
+    base = slump.SlumpEnsemble(short, cache=str(tmp_path), angle="base")
+    yb = base.evaluate(th)
+    assert base.cache_hits == 0 and len(list(tmp_path.glob("*.json"))) == 2
+    s = base.last_states[0]
+    R = float(measure.soft_footprint_radius(s.position, s.radius, s.active, 0.99))
+    assert yb[0, 0] == pytest.approx(yf[0, 0], rel=1e-12)
+    assert yb[0, 1] == pytest.approx(math.degrees(math.atan2(yb[0, 0] * 1e-3, R)), rel=1e-9)
+    again = slump.SlumpEnsemble(short, cache=str(tmp_path), angle="base")
+    np.testing.assert_array_equal(again.evaluate(th), yb)
+    assert again.cache_hits == 1
+    with pytest.raises(ValueError, match="angle"):
+        slump.SlumpEnsemble(short, angle="flank_fit")
+
+
 def test_noise_weighted_sigma_adds_the_standard_error_of_the_mean():
     """Members (3, 1) and (5, 3) around (4, 2): sd sqrt(2) each, se = 1 for two members, so the
     weights 0.3 and 0.9 become sqrt(1.09) and sqrt(1.81)."""

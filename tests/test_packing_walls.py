@@ -6,6 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import jaxdem
 from jaxdem import measure, packing
 from jaxdem.walls import cylinder_closest, triangle_closest
 
@@ -158,6 +159,39 @@ def test_footprint_radius_holds_the_volume_fraction():
     assert measure.footprint_radius(x, r2, fraction=0.6) == pytest.approx(20.2e-3, rel=1e-9)
     with pytest.raises(ValueError, match="fraction"):
         measure.footprint_radius(x, rr, fraction=0.0)
+
+
+def test_soft_footprint_radius_follows_the_hard_one_and_is_differentiable():
+    """The interpolated volume quantile lies within one edge gap of `footprint_radius`, ignores
+    inactive grains, and its derivative with respect to a grain's position matches central FD."""
+    import jax
+
+    jaxdem.enable_float64()
+    rng = np.random.default_rng(3)
+    n = 3000
+    rho = 15e-3 * np.sqrt(rng.uniform(0, 1, n))
+    phi = rng.uniform(0, 2 * np.pi, n)
+    rr = rng.uniform(0.5e-4, 1.5e-4, n)
+    x = np.stack([rho * np.cos(phi), rho * np.sin(phi), rr], 1)
+    act = np.ones(n, bool)
+    act[-100:] = False
+    x[-100:, 0] += 0.05  # inactive grains far outside: they must not move the quantile
+    for frac in (0.5, 0.9, 0.99):
+        hard = measure.footprint_radius(x, rr, act, fraction=frac)
+        soft = float(measure.soft_footprint_radius(x, rr, act, frac))
+        edges = np.sort(np.hypot(x[act, 0], x[act, 1]) + rr[act])
+        k = np.searchsorted(edges, hard)
+        assert edges[max(k - 1, 0)] - 1e-12 <= soft <= edges[min(k + 1, len(edges) - 1)] + 1e-12, (frac, hard, soft)
+    f = lambda p: measure.soft_footprint_radius(p, rr, act, 0.99)
+    g = np.asarray(jax.grad(f)(jnp.asarray(x)))
+    assert np.count_nonzero(g) >= 1 and np.all(np.isfinite(g))
+    i = int(np.argmax(np.abs(g[:, 0])))
+    h = 1e-9
+    xp, xm = x.copy(), x.copy()
+    xp[i, 0] += h
+    xm[i, 0] -= h
+    fd = (float(f(jnp.asarray(xp))) - float(f(jnp.asarray(xm)))) / (2 * h)
+    assert g[i, 0] == pytest.approx(fd, rel=1e-5)
 
 
 def test_contiguous_height_ignores_a_cluster_in_flight():

@@ -113,27 +113,43 @@ def prepare_columns(seeds=(0, 1, 2, 3), scale: str = "small", dtype: str = "floa
                          settle_s=settle_s)
 
 
-def measure_soft(state, sv: dict, n_bins: int = 40):
+#: Angle readings of the calibration: the flank fit of the radial profile, or atan(H / R99).
+ANGLE_READINGS = ("flank", "base")
+
+
+def measure_soft(state, sv: dict, n_bins: int = 40, angle: str = "flank"):
     """(H [mm], angle [deg]) of a pile, differentiable (jax; ghost grains excluded): H by
-    `measure.soft_pile_height` in the central disc (temperature 0.1 mm x size_scale), the angle
-    by `measure.soft_angle_of_repose` on `measure.soft_radial_profile` (bins of `profile_bin`)."""
+    `measure.soft_pile_height` in the central disc (temperature 0.1 mm x size_scale); the angle
+    by `measure.soft_angle_of_repose` on `measure.soft_radial_profile` (bins of `profile_bin`)
+    for angle="flank", or atan(H / R99) with R99 from `measure.soft_footprint_radius` for
+    angle="base" (the reading of a photograph's height and base; docs/physics.md §9)."""
+    if angle not in ANGLE_READINGS:
+        raise ValueError(f"angle = {angle!r} must be one of {ANGLE_READINGS}")
     r = state.radius
     rmax = 0.5 * float(packing.SIZE_DISTRIBUTIONS["river_sand"][0].max()) * sv["size_scale"]
     H = measure.soft_pile_height(state.position, r, state.active, centre_radius=max(1.0e-3, 2 * rmax),
                                  temperature=0.1e-3 * sv["size_scale"], edge_softness=1e-5)
+    if angle == "base":
+        R = measure.soft_footprint_radius(state.position, r, state.active, 0.99)
+        return jnp.stack([H * 1e3, jnp.degrees(jnp.arctan2(H, R))])
     c, h, mass = measure.soft_radial_profile(state.position, r, sv["profile_bin"], n_bins, 2e-5, 1e-5)
     return jnp.stack([H * 1e3, measure.soft_angle_of_repose(c, h, mass)])
 
 
 class SlumpEnsemble(Ensemble):
     """The slump as a calibration model: theta -> per-seed (H [mm], angle [deg]) from `measure_soft`
-    after the lift and settling of every prepared column (`calibrate.Ensemble`)."""
+    after the lift and settling of every prepared column (`calibrate.Ensemble`). angle: the
+    reading compared with the experiment's 21.3 deg, "flank" (default) or "base" (`ANGLE_READINGS`)."""
 
     def __init__(self, prepared: PreparedSlump, names=("fricr", "fricd"), fixed: dict | None = None,
-                 progress: bool = False, cache: str | None = None):
+                 progress: bool = False, cache: str | None = None, angle: str = "flank"):
+        if angle not in ANGLE_READINGS:
+            raise ValueError(f"angle = {angle!r} must be one of {ANGLE_READINGS}")
         sv = FrozenDict(prepared.sv)
-        super().__init__(prepared, functools.partial(measure_soft, sv=sv), names, fixed,
-                         hard=functools.partial(measure_hard, sv=sv), progress=progress, cache=cache)
+        self.angle = angle
+        super().__init__(prepared, functools.partial(measure_soft, sv=sv, angle=angle), names, fixed,
+                         hard=functools.partial(measure_hard, sv=sv), progress=progress, cache=cache,
+                         observe_key=None if angle == "flank" else f"angle={angle}")
 
 
 def calibration_target(sv: dict) -> tuple[dict, dict]:
@@ -144,14 +160,16 @@ def calibration_target(sv: dict) -> tuple[dict, dict]:
 
 
 def calibrate_slump(out: str, init: dict | None = None, seeds=(0, 1, 2, 3), max_iter: int = 8, fd_rel: float = 0.25,
-                    scale: str = "mid", progress: bool = True, seed_noise: bool = True, **overrides) -> dict:
+                    scale: str = "mid", progress: bool = True, seed_noise: bool = True, angle: str = "flank",
+                    **overrides) -> dict:
     """Fit (fricr, fricd) to the slump target with optax: CRN central FD of the ensemble mean, adam
     on the logit box, lr 0.5 x 0.9^k, fitted = mean of the last half of the iterates; writes
     `out/summary.json` after every iteration and every member run to `out/evaluations/` (the same
     call after an interruption replays them and continues). scale: a name of `CALIBRATION_SCALES`
     ("mid", "reduced") or a slump scale ("small", "full"); `overrides`: slump fields and Params.
     seed_noise: weight the loss by the experiment's sigma and the ensemble mean's seed noise at
-    `init` together (`calibrate.noise_weighted_sigma`; needs two or more seeds)."""
+    `init` together (`calibrate.noise_weighted_sigma`; needs two or more seeds). angle: the
+    reading of the pile's angle compared with the experiment (`ANGLE_READINGS`)."""
     import optax
 
     from .. import calibrate as cal
@@ -162,12 +180,14 @@ def calibrate_slump(out: str, init: dict | None = None, seeds=(0, 1, 2, 3), max_
         base_scale, base = scale, {}
     else:
         raise ValueError(f"scale = {scale!r} must be one of {[*CALIBRATION_SCALES, 'small', 'full']}")
+    if angle not in ANGLE_READINGS:
+        raise ValueError(f"angle = {angle!r} must be one of {ANGLE_READINGS}")
     kw = {**base, **overrides}
     prep = prepare_columns(seeds=seeds, scale=base_scale, progress=progress, **kw)
     target, sigma = calibration_target(prep.sv)
     sched = optax.exponential_decay(0.5, transition_steps=1, decay_rate=0.9)
     os.makedirs(out, exist_ok=True)
-    model = SlumpEnsemble(prep, progress=progress, cache=os.path.join(out, "evaluations"))
+    model = SlumpEnsemble(prep, progress=progress, cache=os.path.join(out, "evaluations"), angle=angle)
     init = init or {"fricr": 0.1, "fricd": 0.3}
     noise = None
     if seed_noise and len(seeds) > 1:
@@ -176,5 +196,5 @@ def calibrate_slump(out: str, init: dict | None = None, seeds=(0, 1, 2, 3), max_
                          method="crn_fd", fd_steps={"fricr": fd_rel, "fricd": fd_rel}, learning_rate=sched,
                          optimizer=optax.adam(sched), max_iter=max_iter, loss_tol=0.25,
                          out=os.path.join(out, "summary.json"), progress=progress,
-                         extra={"scale": {"name": scale, **prep.describe()}, "seeds": list(seeds),
+                         extra={"scale": {"name": scale, **prep.describe()}, "seeds": list(seeds), "angle": angle,
                                 "loss_weights": noise or "experiment only"})
