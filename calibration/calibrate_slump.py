@@ -199,9 +199,10 @@ def main(argv=None):
     ap.add_argument("--scale", default="mid", choices=("mid", "reduced"),
                     help="mid: the paper's tube, grains x 2 (default); reduced: tube and fill halved as well (the "
                          "stored fits)")
-    ap.add_argument("--angle", default="flank", choices=("flank", "base"),
-                    help="angle compared with the experiment's 21.3 deg: flank (the fit of the radial profile "
-                         "between 0.2 and 0.8 of the top) or base (atan(H / R99)); default %(default)s")
+    ap.add_argument("--angle", default="base", choices=("flank", "base"),
+                    help="angle compared with the experiment's 21.3 deg: base (atan(H / R99), default; "
+                         "docs/physics.md §9 says why) or flank (the fit of the radial profile between 0.2 and "
+                         "0.8 of the top; the stored reduced-scale fits)")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="a slump scenario field for the preparation and every lift, e.g. rolling_wall=same "
                          "(repeatable; the stored fits name the paper-text wall reading: rolling_wall=same, "

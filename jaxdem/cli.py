@@ -98,9 +98,9 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--init", default="fricr=0.1,fricd=0.3", help="starting point, e.g. fricr=0.3,fricd=0.1")
     cal.add_argument("--seeds", default="0,1,2,3", help="comma-separated specimen seeds of the ensemble")
     cal.add_argument("--max-iter", type=int, default=8, help="optimiser iterations")
-    cal.add_argument("--angle", choices=["flank", "base"], default="flank",
-                     help="angle compared with the experiment's 21.3 deg: the flank fit of the profile or "
-                          "atan(H / R99) (default %(default)s)")
+    cal.add_argument("--angle", choices=["base", "flank"], default="base",
+                     help="angle compared with the experiment's 21.3 deg: atan(H / R99) (default; docs/physics.md "
+                          "§9 says why) or the flank fit of the radial profile")
     cal.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a parameter (repeatable)")
     cal.add_argument("--out", required=True, help="output folder")
     cal.add_argument("--quiet", action="store_true")

@@ -122,7 +122,8 @@ def footprint_radius(position, radius, active=None, fraction: float = 0.99) -> f
 
     The base of a pile without the few grains that bounce far (a fraction below 1). With the
     pile height H it gives the base angle atan(H / R), the angle a photograph gives when the angle
-    of repose is read from the pile's height and its base (docs/physics.md §9 reads a flank instead).
+    of repose is read from the pile's height and its base: the reading the slump calibration compares
+    (docs/physics.md §9 says why; the scenarios' angle of repose is the flank fit).
     """
     if not 0.0 < fraction <= 1.0:
         raise ValueError(f"footprint_radius: 'fraction' = {fraction} [-] must be in (0, 1]")

@@ -161,6 +161,25 @@ def test_footprint_radius_holds_the_volume_fraction():
         measure.footprint_radius(x, rr, fraction=0.0)
 
 
+def test_the_papers_slump_pair_fits_the_tube_only_as_a_concave_pile_read_by_its_base():
+    """docs/physics.md §9: profiles H (1 - r/R)^n holding the 14 x 8 mm fill at H = 7.0 mm have a
+    base angle of 28.4 deg (cone) down to 21.3 deg at n = 1.93, while their flank fit stays
+    between 26 and 28.4 deg for n from 1 to 4, never near the paper's 21.3 +- 0.9 deg."""
+    V, H = math.pi * 7e-3**2 * 8e-3, 7e-3
+    c = np.arange(0.25e-3, 40e-3, 0.5e-3)
+    for n in (1.0, 1.5, 1.93, 2.5, 3.0, 4.0):
+        R = math.sqrt(V * (n + 1) * (n + 2) / (2 * math.pi * H))
+        assert measure.profile_exponent(H, R, V) == pytest.approx(n, rel=1e-9)
+        h = np.where(c < R, H * np.clip(1 - c / R, 0, 1) ** n, 0.0)
+        flank = measure.angle_of_repose(c, h)[0]
+        assert 26.0 <= flank <= 28.4 + 0.05, (n, flank)
+        base = math.degrees(math.atan(H / R))
+        if n == 1.0:
+            assert base == pytest.approx(28.37, abs=0.01)
+        if n == 1.93:
+            assert base == pytest.approx(21.3, abs=0.05)
+
+
 def test_soft_footprint_radius_follows_the_hard_one_and_is_differentiable():
     """The interpolated volume quantile lies within one edge gap of `footprint_radius`, ignores
     inactive grains, and its derivative with respect to a grain's position matches central FD."""

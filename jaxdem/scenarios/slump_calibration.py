@@ -139,7 +139,9 @@ def measure_soft(state, sv: dict, n_bins: int = 40, angle: str = "flank"):
 class SlumpEnsemble(Ensemble):
     """The slump as a calibration model: theta -> per-seed (H [mm], angle [deg]) from `measure_soft`
     after the lift and settling of every prepared column (`calibrate.Ensemble`). angle: the
-    reading compared with the experiment's 21.3 deg, "flank" (default) or "base" (`ANGLE_READINGS`)."""
+    reading compared with the experiment's 21.3 deg (`ANGLE_READINGS`): "flank" (the class's
+    default, the scenario's `angle_of_repose_deg`) or "base" (atan(H / R99), the default of the
+    calibration commands; docs/physics.md §9)."""
 
     def __init__(self, prepared: PreparedSlump, names=("fricr", "fricd"), fixed: dict | None = None,
                  progress: bool = False, cache: str | None = None, angle: str = "flank"):
@@ -160,7 +162,7 @@ def calibration_target(sv: dict) -> tuple[dict, dict]:
 
 
 def calibrate_slump(out: str, init: dict | None = None, seeds=(0, 1, 2, 3), max_iter: int = 8, fd_rel: float = 0.25,
-                    scale: str = "mid", progress: bool = True, seed_noise: bool = True, angle: str = "flank",
+                    scale: str = "mid", progress: bool = True, seed_noise: bool = True, angle: str = "base",
                     **overrides) -> dict:
     """Fit (fricr, fricd) to the slump target with optax: CRN central FD of the ensemble mean, adam
     on the logit box, lr 0.5 x 0.9^k, fitted = mean of the last half of the iterates; writes
@@ -169,7 +171,8 @@ def calibrate_slump(out: str, init: dict | None = None, seeds=(0, 1, 2, 3), max_
     ("mid", "reduced") or a slump scale ("small", "full"); `overrides`: slump fields and Params.
     seed_noise: weight the loss by the experiment's sigma and the ensemble mean's seed noise at
     `init` together (`calibrate.noise_weighted_sigma`; needs two or more seeds). angle: the
-    reading of the pile's angle compared with the experiment (`ANGLE_READINGS`)."""
+    reading of the pile's angle compared with the experiment (`ANGLE_READINGS`; default "base",
+    the only reading under which the experiment's pair fits the tube's volume, docs/physics.md §9)."""
     import optax
 
     from .. import calibrate as cal
