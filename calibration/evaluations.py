@@ -2,8 +2,10 @@
 
 Every member run of a fit, a grid or a synthetic recovery is one JSON file there
 (`jaxdem.calibrate.Ensemble(cache=...)`). This tool groups them by parameter point and reports,
-per point, the ensemble mean and its standard error of the fitted outputs (H, flank angle) and of
-the hard measures (pile height, flank angle, base angle atan(H / R99), profile exponent):
+per point, the ensemble mean and its standard error of the fitted outputs (H and the angle the fit
+compared: the base angle or the flank fit) and of the hard measures (pile height, flank angle,
+base angle atan(H / R99), profile exponent). Runs of other preparations (other laws) or other
+observations at the same point are listed apart:
 
     python calibration/evaluations.py runs/calibration_mid                 # table on stdout
     python calibration/evaluations.py runs/calibration_mid --out points.json
@@ -35,12 +37,14 @@ def _mean_se(values):
 
 
 def points(records: list[dict], members: int | None = None) -> list[dict]:
-    """Per parameter point (theta and fixed values), the member count and the mean and standard
+    """Per parameter point (theta, fixed values, and where recorded the preparation's fingerprint
+    and the observation), the member count and the mean and standard
     error of each output and hard measure, sorted by theta. `members`: keep only points with that
     many member runs (default: the most common count)."""
     groups = {}
     for r in records:
-        key = json.dumps({"theta": r["theta"], "fixed": r.get("fixed", {})}, sort_keys=True)
+        key = json.dumps({"theta": r["theta"], "fixed": r.get("fixed", {}), "prepared": r.get("prepared"),
+                          "observe": r.get("observe")}, sort_keys=True)
         groups.setdefault(key, {})[int(r["member"])] = r
     if members is None and groups:
         members = Counter(len(g) for g in groups.values()).most_common(1)[0][0]
@@ -84,11 +88,13 @@ def main(argv=None):
         sys.exit(f"no member runs in {a.folder}/evaluations")
     rows = points(recs, a.members)
     fmt = lambda m, se, p: "-" if m is None else (f"{m:.{p}f}" + (f" +- {se:.{p}f}" if se is not None else ""))
-    print("theta | members | H [mm] | angle [deg] | base angle [deg] | profile exponent")
+    print("theta | fixed | members | H [mm] | fitted angle [deg] | flank [deg] | base angle [deg] | profile exponent")
     for r in rows:
         th = ", ".join(f"{k} {v:.4g}" for k, v in sorted(r["theta"].items()))
+        fx = ", ".join(f"{k} {v:.4g}" for k, v in sorted(r["fixed"].items())) or "-"
         o, h = r["outputs"], r["hard"]
-        print(f"{th} | {r['members']} | {fmt(o[0]['mean'], o[0]['se'], 2)} | {fmt(o[1]['mean'], o[1]['se'], 1)} | "
+        print(f"{th} | {fx} | {r['members']} | {fmt(o[0]['mean'], o[0]['se'], 2)} | {fmt(o[1]['mean'], o[1]['se'], 1)} | "
+              f"{fmt(h['angle_of_repose_deg']['mean'], h['angle_of_repose_deg']['se'], 1)} | "
               f"{fmt(h['base_angle_deg']['mean'], h['base_angle_deg']['se'], 1)} | "
               f"{fmt(h['profile_exponent']['mean'], h['profile_exponent']['se'], 2)}")
     if a.out:

@@ -615,7 +615,8 @@ class Ensemble:
                   f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
         if path is not None:
             record = {"theta": dict(zip(self.names, np.asarray(theta, float).tolist())), "member": int(k),
-                      "fixed": self.fixed, "outputs": y.tolist(), "hard": hard,
+                      "fixed": self.fixed, "prepared": self._fingerprint, "observe": self.observe_key,
+                      "outputs": y.tolist(), "hard": hard,
                       "wall_time_s": time.perf_counter() - t0}
             tmp = path + ".tmp"
             with open(tmp, "w") as f:

@@ -61,3 +61,10 @@ def test_evaluations_tool_groups_member_runs_by_point(tmp_path):
     assert rows[0]["outputs"][0]["mean"] == pytest.approx(4.5) and rows[0]["outputs"][0]["se"] == pytest.approx(0.5)
     assert rows[0]["hard"]["base_angle_deg"]["mean"] == pytest.approx(16.0)
     assert len(ev.points(ev.read(str(tmp_path)), members=1)) == 1
+    # The same point from another preparation (other laws) is a point of its own.
+    for k, y in ((0, [7.0, 27.0]), (1, [7.2, 26.0])):
+        (d / f"other{k}.json").write_text(json.dumps({"theta": {"fricr": 0.1, "fricd": 0.3}, "member": k, "fixed": {},
+                                                      "prepared": "abc", "observe": "angle=base", "outputs": y}))
+    rows = ev.points(ev.read(str(tmp_path)), members=2)
+    assert len(rows) == 2 and sorted(r["outputs"][0]["mean"] for r in rows) == pytest.approx([4.5, 7.1])
+    assert ev.main([str(tmp_path), "--members", "2"]) is None
