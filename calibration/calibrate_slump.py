@@ -243,13 +243,14 @@ def main(argv=None):
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"--lift-speeds: {v} [m/s] must be > 0")
     fixed = parse_fixed(a.fix) if a.fix else {}
-    laws = {}
-    for item in a.set:
-        k, sep, v = item.partition("=")
-        if not sep or k.strip() not in ("tangential_law", "rolling_law", "rolling_wall", "wall_sliding"):
-            raise ValueError(f"--set {item!r}: expected NAME=VALUE with NAME one of tangential_law, rolling_law, "
-                             f"rolling_wall, wall_sliding (physical values: --fix)")
-        laws[k.strip()] = v.strip()
+    from jaxdem.experiment import parse_sets
+
+    laws = parse_sets(a.set)
+    law_slots = ("tangential_law", "rolling_law", "rolling_wall", "wall_sliding")
+    for k, v in laws.items():
+        if k not in law_slots or not isinstance(v, str):
+            raise ValueError(f"--set {k}={v}: expected NAME=VALUE with NAME one of {', '.join(law_slots)} "
+                             f"(physical values: --fix)")
     base_scale, base = slump.CALIBRATION_SCALES[a.scale]
     prep = slump.prepare_columns(seeds=seeds, scale=base_scale, progress=False, settle_s=a.settle_ms * 1e-3,
                                  **{**base, **laws})
