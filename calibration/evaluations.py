@@ -11,6 +11,17 @@ observations at the same point are listed apart:
     python calibration/evaluations.py runs/calibration_mid --out points.json
 
 A point is listed only with all of its members (`--members`, default: the most common count).
+
+An archive keeps a folder's member runs in one JSON file ({file name: record}; the file name is
+the run's cache key), so that the runs behind a stored fit can be kept with it and a later fit
+replays them instead of running them again:
+
+    python calibration/evaluations.py runs/calibration_mid --archive calibration/results/mid_member_runs.json
+    python calibration/evaluations.py calibration/results/mid_member_runs.json        # table from the archive
+    python calibration/evaluations.py runs/calibration_mid --restore calibration/results/mid_member_runs.json
+
+`--restore` writes the archived runs missing from `FOLDER/evaluations/` (never overwriting one),
+so the fit's command with `--out FOLDER` continues where the archived fit stopped.
 """
 
 from __future__ import annotations
@@ -66,23 +77,79 @@ def points(records: list[dict], members: int | None = None) -> list[dict]:
     return sorted(out, key=lambda r: tuple(sorted(r["theta"].items())))
 
 
-def read(folder: str) -> list[dict]:
-    """The member-run records of `folder/evaluations/` (or of `folder` itself)."""
+def _files(folder: str) -> list[str]:
     d = os.path.join(folder, "evaluations")
-    files = sorted(glob.glob(os.path.join(d if os.path.isdir(d) else folder, "*.json")))
-    out = []
-    for f in files:
+    return sorted(glob.glob(os.path.join(d if os.path.isdir(d) else folder, "*.json")))
+
+
+def read_named(source: str) -> dict[str, dict]:
+    """{file name: record} of the member runs of a folder (`source/evaluations/` or `source`
+    itself) or of an archive file written by `archive`."""
+    if os.path.isfile(source):
+        with open(source) as fh:
+            d = json.load(fh)
+        if not isinstance(d, dict) or not isinstance(d.get("runs"), dict):
+            raise ValueError(f"{source} is not an archive of member runs (no 'runs' object)")
+        return d["runs"]
+    out = {}
+    for f in _files(source):
         with open(f) as fh:
-            out.append(json.load(fh))
+            out[os.path.basename(f)] = json.load(fh)
     return out
+
+
+def read(source: str) -> list[dict]:
+    """The member-run records of a folder or an archive (`read_named`), in file-name order."""
+    named = read_named(source)
+    return [named[k] for k in sorted(named)]
+
+
+def archive(folder: str, path: str) -> int:
+    """Write every member run of `folder` into one JSON file at `path`; returns the count."""
+    named = read_named(folder)
+    tmp = path + ".tmp"
+    with open(tmp, "w") as fh:
+        json.dump({"source": os.path.basename(os.path.normpath(folder)), "runs": named}, fh, indent=0,
+                  sort_keys=True)
+    os.replace(tmp, path)
+    return len(named)
+
+
+def restore(path: str, folder: str) -> int:
+    """Write the archived runs of `path` that are missing into `folder/evaluations/` under their
+    own names (the cache keys); returns how many were written."""
+    named = read_named(path)
+    d = os.path.join(folder, "evaluations")
+    os.makedirs(d, exist_ok=True)
+    n = 0
+    for name, rec in named.items():
+        if os.path.basename(name) != name or not name.endswith(".json"):
+            raise ValueError(f"{path}: run name {name!r} is not a cache file name")
+        target = os.path.join(d, name)
+        if not os.path.exists(target):
+            with open(target + ".tmp", "w") as fh:
+                json.dump(rec, fh, default=float)
+            os.replace(target + ".tmp", target)
+            n += 1
+    return n
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("folder", help="a calibration output folder (holding evaluations/)")
+    ap.add_argument("folder", help="a calibration output folder (holding evaluations/), or an archive file")
+    ap.add_argument("--archive", default=None, metavar="FILE", help="write the folder's member runs into FILE")
+    ap.add_argument("--restore", default=None, metavar="FILE",
+                    help="write the runs archived in FILE that are missing into FOLDER/evaluations/")
     ap.add_argument("--members", type=int, default=None, help="member runs a point needs (default: most common)")
     ap.add_argument("--out", default=None, help="write the points as JSON here")
     a = ap.parse_args(argv)
+    if a.restore:
+        n = restore(a.restore, a.folder)
+        print(f"restored {n} member run(s) into {os.path.join(a.folder, 'evaluations')}")
+        return
+    if a.archive:
+        print(f"archived {archive(a.folder, a.archive)} member run(s) in {a.archive}")
+        return
     recs = read(a.folder)
     if not recs:
         sys.exit(f"no member runs in {a.folder}/evaluations")

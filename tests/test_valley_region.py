@@ -68,3 +68,13 @@ def test_evaluations_tool_groups_member_runs_by_point(tmp_path):
     rows = ev.points(ev.read(str(tmp_path)), members=2)
     assert len(rows) == 2 and sorted(r["outputs"][0]["mean"] for r in rows) == pytest.approx([4.5, 7.1])
     assert ev.main([str(tmp_path), "--members", "2"]) is None
+    # Archive and restore: the same records under the same names, nothing overwritten.
+    arc = tmp_path / "runs.json"
+    ev.main([str(tmp_path), "--archive", str(arc)])
+    assert ev.points(ev.read(str(arc)), members=2) == rows
+    back = tmp_path / "again"
+    ev.main([str(back), "--restore", str(arc)])
+    assert sorted(p.name for p in (back / "evaluations").iterdir()) == sorted(p.name for p in d.iterdir())
+    assert ev.restore(str(arc), str(back)) == 0
+    with pytest.raises(ValueError, match="archive"):
+        ev.read(str(d / "0.json"))
