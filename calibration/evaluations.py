@@ -22,6 +22,10 @@ replays them instead of running them again:
 
 `--restore` writes the archived runs missing from `FOLDER/evaluations/` (never overwriting one),
 so the fit's command with `--out FOLDER` continues where the archived fit stopped.
+
+`--plot FILE.png` draws the reachable set: every point's mean H against its base angle and its
+flank angle (bars: standard errors), the experiment's target, and the lines of the profiles
+H (1 - r/R)^n that hold the tube's fill (n = 1 a cone, n = 2 concave; docs/physics.md §9).
 """
 
 from __future__ import annotations
@@ -134,6 +138,58 @@ def restore(path: str, folder: str) -> int:
     return n
 
 
+#: The experiment's pile (Flores-Johnson et al. 2016, Table 2) and the 14 mm x 8 mm tube's fill [mm^3].
+TARGET = {"H_mm": 7.0, "angle_deg": 21.3, "angle_sd_deg": 0.9}
+FILL_MM3 = math.pi * 7.0**2 * 8.0
+
+
+def profile_base_angle(H_mm: float, n: float, volume_mm3: float = FILL_MM3) -> float:
+    """Base angle atan(H / R) [deg] of the profile H (1 - r/R)^n that holds `volume_mm3`."""
+    R = math.sqrt(volume_mm3 * (n + 1) * (n + 2) / (2 * math.pi * H_mm))
+    return math.degrees(math.atan(H_mm / R))
+
+
+def _group(row: dict) -> str:
+    """A label of a point's preparation and fixed values (points of one label share them)."""
+    fixed = ", ".join(f"{k} {v:g}" for k, v in sorted(row["fixed"].items())) or "defaults"
+    prep = row.get("prepared")
+    return fixed + (f" [{prep[:6]}]" if prep else "")
+
+
+def plot(rows: list[dict], path: str, title: str = "") -> None:
+    """The reachable set of `rows` (`points`) as PNG at `path`."""
+    from jaxdem.experiment import figure
+
+    fig, axes = figure(1, 2, figsize=(10, 4), dpi=120, sharey=True)
+    hs = [1.0 + 0.05 * k for k in range(161)]
+    for ax, key, label in ((axes[0], "base_angle_deg", "base angle atan(H / R99) [deg]"),
+                           (axes[1], "angle_of_repose_deg", "flank angle [deg]")):
+        groups = sorted({_group(r) for r in rows})
+        for g_i, g in enumerate(groups):
+            pts = [r for r in rows if _group(r) == g and r["hard"]["pile_height_mm"]["mean"] is not None
+                   and r["hard"][key]["mean"] is not None]
+            for j, r in enumerate(pts):
+                h, a = r["hard"]["pile_height_mm"], r["hard"][key]
+                ax.errorbar(a["mean"], h["mean"], xerr=a["se"] or 0.0, yerr=h["se"] or 0.0, fmt="o", ms=4,
+                            color=f"C{g_i % 10}", label=(g if len(groups) > 1 else None) if j == 0 else None)
+        ax.errorbar(TARGET["angle_deg"], TARGET["H_mm"], xerr=TARGET["angle_sd_deg"], fmt="*", ms=12, color="C3",
+                    label="experiment")
+        if key == "base_angle_deg":
+            for n, style in ((1.0, "-"), (2.0, "--")):
+                ax.plot([profile_base_angle(h, n) for h in hs], hs, style, color="0.5", lw=1,
+                        label=f"fill as H (1 - r/R)^{n:g}")
+        ax.set_xlabel(label)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[0].set_ylabel("pile height H [mm]")
+    axes[0].set_xlim(5, 35)
+    axes[0].set_ylim(2, 9)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("folder", help="a calibration output folder (holding evaluations/), or an archive file")
@@ -142,6 +198,8 @@ def main(argv=None):
                     help="write the runs archived in FILE that are missing into FOLDER/evaluations/")
     ap.add_argument("--members", type=int, default=None, help="member runs a point needs (default: most common)")
     ap.add_argument("--out", default=None, help="write the points as JSON here")
+    ap.add_argument("--plot", default=None, metavar="FILE.png", help="draw the reachable set (H against both angles)")
+    ap.add_argument("--title", default="", help="title of the plot")
     a = ap.parse_args(argv)
     if a.restore:
         n = restore(a.restore, a.folder)
@@ -164,6 +222,9 @@ def main(argv=None):
               f"{fmt(h['angle_of_repose_deg']['mean'], h['angle_of_repose_deg']['se'], 1)} | "
               f"{fmt(h['base_angle_deg']['mean'], h['base_angle_deg']['se'], 1)} | "
               f"{fmt(h['profile_exponent']['mean'], h['profile_exponent']['se'], 2)}")
+    if a.plot:
+        plot(rows, a.plot, a.title)
+        print(f"written {a.plot}")
     if a.out:
         with open(a.out, "w") as f:
             json.dump({"folder": a.folder, "points": rows}, f, indent=1)

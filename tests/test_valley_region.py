@@ -78,3 +78,9 @@ def test_evaluations_tool_groups_member_runs_by_point(tmp_path):
     assert ev.restore(str(arc), str(back)) == 0
     with pytest.raises(ValueError, match="archive"):
         ev.read(str(d / "0.json"))
+    png = tmp_path / "reachable.png"
+    ev.main([str(arc), "--members", "2", "--plot", str(png)])
+    assert png.stat().st_size > 1000
+    # The cone that holds the fill at H = 7.0 mm has a base angle of 28.4 deg, n = 1.93 gives 21.3.
+    assert ev.profile_base_angle(7.0, 1.0) == pytest.approx(28.37, abs=0.01)
+    assert ev.profile_base_angle(7.0, 1.93) == pytest.approx(21.3, abs=0.05)
