@@ -97,7 +97,10 @@ def build_parser() -> argparse.ArgumentParser:
                           "tube and fill halved as well; small, full: the slump scenario's own sizes (full: GPU work)")
     cal.add_argument("--init", default="fricr=0.1,fricd=0.3", help="starting point, e.g. fricr=0.3,fricd=0.1")
     cal.add_argument("--seeds", default="0,1,2,3", help="comma-separated specimen seeds of the ensemble")
-    cal.add_argument("--max-iter", type=int, default=8, help="optimiser iterations")
+    cal.add_argument("--max-iter", type=int, default=6, help="optimiser iterations (default %(default)s)")
+    cal.add_argument("--direction", choices=["gauss_newton", "gradient"], default="gauss_newton",
+                     help="Levenberg-Marquardt steps (default; fitted = last iterate) or adam on the gradient "
+                          "(fitted = mean of the last half of the iterates)")
     cal.add_argument("--angle", choices=["base", "flank"], default="base",
                      help="angle compared with the experiment's 21.3 deg: atan(H / R99) (default; docs/physics.md "
                           "§9 says why) or the flank fit of the radial profile")
@@ -185,7 +188,7 @@ def main(argv=None) -> int:
                 raise ValueError("--seeds needs at least one seed")
             summary = slump_calibration.calibrate_slump(args.out, init={"fricr": 0.1, "fricd": 0.3, **init}, seeds=seeds,
                                             max_iter=args.max_iter, scale=args.scale, progress=not args.quiet,
-                                            angle=args.angle,
+                                            angle=args.angle, direction=args.direction,
                                             **parse_sets(args.set))
             print(json.dumps({k: summary.get(k) for k in ("target", "initial", "fitted", "achieved", "gradient_method",
                                                           "simulations")}, indent=1, default=str))

@@ -161,11 +161,13 @@ def calibration_target(sv: dict) -> tuple[dict, dict]:
     return {"H_mm": H, "angle_deg": 21.3}, {"H_mm": 0.9 / 21.3 * H, "angle_deg": 0.9}
 
 
-def calibrate_slump(out: str, init: dict | None = None, seeds=(0, 1, 2, 3), max_iter: int = 8, fd_rel: float = 0.25,
+def calibrate_slump(out: str, init: dict | None = None, seeds=(0, 1, 2, 3), max_iter: int = 6, fd_rel: float = 0.25,
                     scale: str = "mid", progress: bool = True, seed_noise: bool = True, angle: str = "base",
-                    **overrides) -> dict:
-    """Fit (fricr, fricd) to the slump target with optax: CRN central FD of the ensemble mean, adam
-    on the logit box, lr 0.5 x 0.9^k, fitted = mean of the last half of the iterates; writes
+                    direction: str = "gauss_newton", **overrides) -> dict:
+    """Fit (fricr, fricd) to the slump target with optax: CRN central FD of the ensemble mean on the
+    logit box; direction "gauss_newton" (default: full Levenberg-Marquardt steps through
+    optax.sgd, fitted = the last iterate) or "gradient" (adam, lr 0.5 x 0.9^k, fitted = the mean of
+    the last half of the iterates); writes
     `out/summary.json` after every iteration and every member run to `out/evaluations/` (the same
     call after an interruption replays them and continues). scale: a name of `CALIBRATION_SCALES`
     ("mid", "reduced") or a slump scale ("small", "full"); `overrides`: slump fields and Params.
@@ -188,7 +190,12 @@ def calibrate_slump(out: str, init: dict | None = None, seeds=(0, 1, 2, 3), max_
     kw = {**base, **overrides}
     prep = prepare_columns(seeds=seeds, scale=base_scale, progress=progress, **kw)
     target, sigma = calibration_target(prep.sv)
-    sched = optax.exponential_decay(0.5, transition_steps=1, decay_rate=0.9)
+    if direction == "gauss_newton":
+        sched, fitted = 1.0, "last"
+    elif direction == "gradient":
+        sched, fitted = optax.exponential_decay(0.5, transition_steps=1, decay_rate=0.9), "average"
+    else:
+        raise ValueError(f"direction = {direction!r} must be 'gauss_newton' or 'gradient'")
     os.makedirs(out, exist_ok=True)
     model = SlumpEnsemble(prep, progress=progress, cache=os.path.join(out, "evaluations"), angle=angle)
     init = init or {"fricr": 0.1, "fricd": 0.3}
@@ -197,7 +204,7 @@ def calibrate_slump(out: str, init: dict | None = None, seeds=(0, 1, 2, 3), max_
         sigma, noise = cal.noise_weighted_sigma(model, init, sigma)
     return cal.calibrate(model, target, sigma, init, CALIBRATION_BOUNDS,
                          method="crn_fd", fd_steps={"fricr": fd_rel, "fricd": fd_rel}, learning_rate=sched,
-                         optimizer=optax.adam(sched), max_iter=max_iter, loss_tol=0.25,
+                         direction=direction, fitted=fitted, max_iter=max_iter, loss_tol=0.25,
                          out=os.path.join(out, "summary.json"), progress=progress,
                          extra={"scale": {"name": scale, **prep.describe()}, "seeds": list(seeds), "angle": angle,
                                 "loss_weights": noise or "experiment only"})
