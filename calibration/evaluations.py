@@ -156,8 +156,10 @@ def _group(row: dict) -> str:
     return fixed + (f" [{prep[:6]}]" if prep else "")
 
 
-def plot(rows: list[dict], path: str, title: str = "") -> None:
-    """The reachable set of `rows` (`points`) as PNG at `path`."""
+def plot(rows: list[dict], path: str, title: str = "", labels: dict | None = None) -> None:
+    """The reachable set of `rows` (`points`) as PNG at `path`; `labels` renames the groups
+    ({group label as printed by `_group`: legend text})."""
+    labels = labels or {}
     from jaxdem.experiment import figure
 
     fig, axes = figure(1, 2, figsize=(10, 4), dpi=120, sharey=True)
@@ -171,7 +173,8 @@ def plot(rows: list[dict], path: str, title: str = "") -> None:
             for j, r in enumerate(pts):
                 h, a = r["hard"]["pile_height_mm"], r["hard"][key]
                 ax.errorbar(a["mean"], h["mean"], xerr=a["se"] or 0.0, yerr=h["se"] or 0.0, fmt="o", ms=4,
-                            color=f"C{g_i % 10}", label=(g if len(groups) > 1 else None) if j == 0 else None)
+                            color=f"C{g_i % 10}",
+                            label=(labels.get(g, g) if len(groups) > 1 or g in labels else None) if j == 0 else None)
         ax.errorbar(TARGET["angle_deg"], TARGET["H_mm"], xerr=TARGET["angle_sd_deg"], fmt="*", ms=12, color="C3",
                     label="experiment")
         if key == "base_angle_deg":
@@ -200,6 +203,9 @@ def main(argv=None):
     ap.add_argument("--out", default=None, help="write the points as JSON here")
     ap.add_argument("--plot", default=None, metavar="FILE.png", help="draw the reachable set (H against both angles)")
     ap.add_argument("--title", default="", help="title of the plot")
+    ap.add_argument("--label", action="append", default=[], metavar="GROUP=TEXT",
+                    help="legend text of a group of points (GROUP as the table's fixed column, 'defaults' "
+                         "when none), e.g. 'frics 1.5=paper-text wall, frics 1.5' (repeatable)")
     a = ap.parse_args(argv)
     if a.restore:
         n = restore(a.restore, a.folder)
@@ -223,7 +229,13 @@ def main(argv=None):
               f"{fmt(h['base_angle_deg']['mean'], h['base_angle_deg']['se'], 1)} | "
               f"{fmt(h['profile_exponent']['mean'], h['profile_exponent']['se'], 2)}")
     if a.plot:
-        plot(rows, a.plot, a.title)
+        labels = {}
+        for item in a.label:
+            g, sep, text = item.partition("=")
+            if not sep:
+                raise SystemExit(f"--label expects GROUP=TEXT, got {item!r}")
+            labels[g.strip()] = text.strip()
+        plot(rows, a.plot, a.title, labels)
         print(f"written {a.plot}")
     if a.out:
         with open(a.out, "w") as f:

@@ -79,7 +79,7 @@ def test_evaluations_tool_groups_member_runs_by_point(tmp_path):
     with pytest.raises(ValueError, match="archive"):
         ev.read(str(d / "0.json"))
     png = tmp_path / "reachable.png"
-    ev.main([str(arc), "--members", "2", "--plot", str(png)])
+    ev.main([str(arc), "--members", "2", "--plot", str(png), "--label", "defaults=surface-coupling wall"])
     assert png.stat().st_size > 1000
     # The cone that holds the fill at H = 7.0 mm has a base angle of 28.4 deg, n = 1.93 gives 21.3.
     assert ev.profile_base_angle(7.0, 1.0) == pytest.approx(28.37, abs=0.01)
