@@ -174,7 +174,8 @@ def plot(rows: list[dict], path: str, title: str = "", labels: dict | None = Non
                 h, a = r["hard"]["pile_height_mm"], r["hard"][key]
                 ax.errorbar(a["mean"], h["mean"], xerr=a["se"] or 0.0, yerr=h["se"] or 0.0, fmt="o", ms=4,
                             color=f"C{g_i % 10}",
-                            label=(labels.get(g, g) if len(groups) > 1 or g in labels else None) if j == 0 else None)
+                            label=(labels.get(g, labels.get(g.split(" [")[0], g)) if len(groups) > 1 or labels else None)
+                            if j == 0 else None)
         ax.errorbar(TARGET["angle_deg"], TARGET["H_mm"], xerr=TARGET["angle_sd_deg"], fmt="*", ms=12, color="C3",
                     label="experiment")
         if key == "base_angle_deg":
