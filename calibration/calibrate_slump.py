@@ -287,7 +287,7 @@ def main(argv=None):
         study(model, a.out)
     if "real" in stages:
         s = fit(model, target, sigma, init_d, os.path.join(a.out, f"summary{a.tag}.json"), a.max_iter,
-                {"scale": scale, "seeds": list(seeds), "stage": "real fit to the paper's target (reduced scale)",
+                {"scale": scale, "seeds": list(seeds), "stage": f"real fit to the experiment's target ({a.scale} scale)",
                  "paper_hand_calibration": {"fricr": 0.1, "fricd": 0.3, "ls_dyna_H_mm": 7.2, "ls_dyna_angle_deg": 23.1}},
                 **fkw)
         print(json.dumps({k: s[k] for k in ("fitted", "achieved", "simulations", "wall_time_s")}), file=sys.stderr)
