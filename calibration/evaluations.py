@@ -8,7 +8,7 @@ base angle atan(H / R99), profile exponent). Runs of other preparations (other l
 observations at the same point are listed apart:
 
     python calibration/evaluations.py runs/calibration_mid                 # table on stdout
-    python calibration/evaluations.py runs/calibration_mid --out points.json
+    python calibration/evaluations.py runs/calibration_mid --out points.json   # {group: {point: row}}
 
 A point is listed only with all of its members (`--members`, default: the most common count).
 
@@ -239,8 +239,12 @@ def main(argv=None):
         plot(rows, a.plot, a.title, labels)
         print(f"written {a.plot}")
     if a.out:
+        groups = {}
+        for r in rows:
+            th = ",".join(f"{k}={v:.4g}" for k, v in sorted(r["theta"].items()))
+            groups.setdefault(_group(r), {})[th] = r
         with open(a.out, "w") as f:
-            json.dump({"folder": a.folder, "points": rows}, f, indent=1)
+            json.dump({"source": os.path.basename(os.path.normpath(a.folder)), "groups": groups}, f, indent=1)
         print(f"written {a.out}")
 
 

@@ -438,6 +438,8 @@ def calibrate(model, target: dict, sigma: dict, init: dict, bounds: dict, *, met
         summary["achieved_member_sd"] = dict(zip(out_names, y.std(0, ddof=1).tolist() if y.shape[0] > 1 else [0.0] * len(out_names)))
         summary["achieved_loss"] = weighted_loss(y.mean(0), t, s)
         summary["achieved_members"] = y.tolist()
+        if getattr(model, "last_hard", None):
+            summary["achieved_hard"] = model.last_hard  # the members' host-side measures at the fitted point
     summary["wall_time_s"] = time.perf_counter() - clock
     if out:
         write_json(out, summary)

@@ -67,7 +67,11 @@ def test_evaluations_tool_groups_member_runs_by_point(tmp_path):
                                                       "prepared": "abc", "observe": "angle=base", "outputs": y}))
     rows = ev.points(ev.read(str(tmp_path)), members=2)
     assert len(rows) == 2 and sorted(r["outputs"][0]["mean"] for r in rows) == pytest.approx([4.5, 7.1])
-    assert ev.main([str(tmp_path), "--members", "2"]) is None
+    assert ev.main([str(tmp_path), "--members", "2", "--out", str(tmp_path / "points.json")]) is None
+    groups = json.loads((tmp_path / "points.json").read_text())["groups"]
+    assert sorted(groups) == ["defaults", "defaults [abc]"]
+    assert groups["defaults"]["fricd=0.3,fricr=0.1"]["outputs"][0]["mean"] == pytest.approx(4.5)
+    assert groups["defaults [abc]"]["fricd=0.3,fricr=0.1"]["outputs"][0]["mean"] == pytest.approx(7.1)
     # Archive and restore: the same records under the same names, nothing overwritten.
     arc = tmp_path / "runs.json"
     ev.main([str(tmp_path), "--archive", str(arc)])
