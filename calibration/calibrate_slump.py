@@ -63,8 +63,11 @@ def param_uncertainty(summary):
         cov_t = cal.parameter_covariance(J, cov_y, [summary["sigma"][k] for k in summary["target"]])
     except np.linalg.LinAlgError:
         return None
-    return {"sd": dict(zip(summary["fitted"], np.sqrt(np.diag(cov_t)).tolist())),
-            "correlation": float(cov_t[0, 1] / math.sqrt(cov_t[0, 0] * cov_t[1, 1])),
+    sd = np.sqrt(np.diag(cov_t))
+    corr = cov_t / np.outer(sd, sd)
+    return {"sd": dict(zip(summary["fitted"], sd.tolist())),
+            # One coefficient for two parameters, the matrix (in the order of "fitted") for more.
+            "correlation": float(corr[0, 1]) if len(sd) == 2 else corr.tolist(),
             "jacobian_condition_number": float(np.linalg.cond(J))}
 
 
@@ -193,6 +196,10 @@ def main(argv=None):
     ap.add_argument("--fix", default=None,
                     help="other Params values held fixed during every lift, e.g. frics=1.5 (the static wall limit; "
                          "default: the paper's Table 3). The columns are prepared at the defaults either way")
+    ap.add_argument("--fit", default="fricr,fricd",
+                    help="the fitted coefficients: fricr,fricd (default) or fricr,fricd,frics (the wall's sliding "
+                         "or static coefficient as a third parameter; starts and truths take frics from "
+                         "the paper's 0.3 unless --init / --truth name it)")
     ap.add_argument("--seed-noise", action="store_true",
                     help="weight the loss by sqrt(sigma_experiment^2 + se_seed^2), se_seed the "
                          "ensemble mean's standard error at the start (one more evaluation; cal.noise_weighted_sigma)")
@@ -224,11 +231,15 @@ def main(argv=None):
                 raise ValueError(f"{flag} {k.strip()} = {v} [-] must lie inside the calibration bounds ({lo}, {hi})")
         return out
 
-    truth_d = parse_point(a.truth, "--truth", TRUTH) if a.truth else dict(TRUTH)
-    init_d = parse_point(a.init, "--init", PAPER) if a.init else dict(PAPER)
+    names = tuple(k.strip() for k in a.fit.split(",") if k.strip())
+    if names not in (("fricr", "fricd"), ("fricr", "fricd", "frics")):
+        raise ValueError(f"--fit {a.fit!r} must be fricr,fricd or fricr,fricd,frics")
+    with_frics = (lambda d: {**d, "frics": d.get("frics", 0.3)}) if "frics" in names else dict
+    truth_d = parse_point(a.truth, "--truth", with_frics(TRUTH)) if a.truth else with_frics(TRUTH)
+    init_d = parse_point(a.init, "--init", with_frics(PAPER)) if a.init else with_frics(PAPER)
+    starts = [with_frics(st) for st in STARTS]
     fkw = dict(lr0=a.lr0, decay=a.lr_decay, fitted=a.fitted, direction=a.direction, lm_damping=a.lm_damping)
     stages = {"study", "real", "synthetic", "grid"} if a.stage == "all" else set(a.stage.split(","))
-    os.makedirs(a.out, exist_ok=True)
     clock = time.perf_counter()
     seeds = tuple(int(s) for s in a.seeds.split(","))
     if not a.settle_ms >= 0:
@@ -243,6 +254,8 @@ def main(argv=None):
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"--lift-speeds: {v} [m/s] must be > 0")
     fixed = parse_fixed(a.fix) if a.fix else {}
+    if set(fixed) & set(names):
+        raise ValueError(f"--fix {sorted(set(fixed) & set(names))} names a fitted coefficient (--fit {a.fit})")
     from jaxdem.experiment import parse_sets
 
     laws = parse_sets(a.set)
@@ -251,12 +264,13 @@ def main(argv=None):
         if k not in law_slots or not isinstance(v, str):
             raise ValueError(f"--set {k}={v}: expected NAME=VALUE with NAME one of {', '.join(law_slots)} "
                              f"(physical values: --fix)")
+    os.makedirs(a.out, exist_ok=True)  # after every check: a refused command leaves nothing behind
     base_scale, base = slump.CALIBRATION_SCALES[a.scale]
     prep = slump.prepare_columns(seeds=seeds, scale=base_scale, progress=False, settle_s=a.settle_ms * 1e-3,
                                  **{**base, **laws})
     prep_s = time.perf_counter() - clock
     cache = os.path.join(a.out, "evaluations")  # every member run: a rerun of the command replays them
-    model = slump.SlumpEnsemble(prep, fixed=fixed, progress=True, cache=cache, angle=a.angle)
+    model = slump.SlumpEnsemble(prep, names=names, fixed=fixed, progress=True, cache=cache, angle=a.angle)
     target, sigma = targets(prep.sv)
     noise = None
     if a.seed_noise:
@@ -267,7 +281,8 @@ def main(argv=None):
     if speeds:
         # One model per speed on the same columns (common random numbers across speeds).
         model = cal.StackedModel([slump.SlumpEnsemble(prep.with_lift(lift_speed=v, settle_s=a.settle_ms * 1e-3),
-                                                      fixed=fixed, progress=True, cache=cache, angle=a.angle)
+                                                      names=names, fixed=fixed, progress=True, cache=cache,
+                                                      angle=a.angle)
                                   for v in speeds])
         sigma = {f"{k}@{v:g}m/s": sigma[k] for v in speeds for k in sigma}
         target = {f"{k}@{v:g}m/s": target[k] for v in speeds for k in target}
@@ -313,11 +328,11 @@ def main(argv=None):
         res.update({"truth": TRUTH_, "measurements": meas, "measurement_members": y.tolist(), "sigma": sigma,
                     "scale": scale, "seeds": list(seeds), "lift_speeds": speeds})
         for q in (int(i) for i in a.starts.split(",")):
-            s = fit(model, meas, sigma, STARTS[q], os.path.join(a.out, f"synthetic_start{q}{a.tag}.json"), a.max_iter,
+            s = fit(model, meas, sigma, starts[q], os.path.join(a.out, f"synthetic_start{q}{a.tag}.json"), a.max_iter,
                     {"scale": scale, "seeds": list(seeds), "stage": f"synthetic recovery, start {q}", "truth": TRUTH_},
                     **fkw)
             u = s.get("fitted_uncertainty") or {}
-            res["runs"][str(q)] = {"start": STARTS[q], "measurements": meas, "fitted": s["fitted"], "achieved": s["achieved"],
+            res["runs"][str(q)] = {"start": starts[q], "measurements": meas, "fitted": s["fitted"], "achieved": s["achieved"],
                                    "simulations": s["simulations"], "loss_history": s["loss_history"],
                                    "fitted_uncertainty": u, "wall_time_s": s["wall_time_s"], "direction": a.direction,
                                    "error": {k: s["fitted"][k] - TRUTH_[k] for k in TRUTH_},

@@ -286,3 +286,23 @@ def test_noise_weighted_sigma_adds_the_standard_error_of_the_mean():
     assert info["seed_standard_error"] == pytest.approx({"H_mm": 1.0, "angle_deg": 1.0})
     with pytest.raises(ValueError, match="weights"):
         cal.noise_weighted_sigma(Two(), {"fricr": 0.1, "fricd": 0.3}, {"H_mm": 0.3})
+
+
+def test_study_script_refuses_a_bad_fit_choice_before_any_work(tmp_path):
+    """calibration/calibrate_slump.py --fit: two or three coefficients; a fixed value may not be a
+    fitted one; a start outside the box is refused (all before the columns are prepared)."""
+    import importlib.util
+    import os
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    spec = importlib.util.spec_from_file_location("calibrate_slump", os.path.join(root, "calibration", "calibrate_slump.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = tmp_path / "never"
+    with pytest.raises(ValueError, match="--fit"):
+        mod.main(["--stage", "real", "--fit", "fricr,frics", "--out", str(out)])
+    with pytest.raises(ValueError, match="fitted coefficient"):
+        mod.main(["--stage", "real", "--fit", "fricr,fricd,frics", "--fix", "frics=1.0", "--out", str(out)])
+    with pytest.raises(ValueError, match="frics"):
+        mod.main(["--stage", "real", "--fit", "fricr,fricd,frics", "--init", "frics=3.0", "--out", str(out)])
+    assert not out.exists()

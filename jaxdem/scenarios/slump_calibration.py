@@ -34,7 +34,8 @@ REDUCED_SCALE = {"tube_diameter": 7.0e-3, "fill_height": 4.0e-3, "size_scale": 2
 #: Calibration scale name -> (the slump scenario's scale, its overrides).
 CALIBRATION_SCALES = {"mid": ("full", MID_SCALE), "reduced": ("small", REDUCED_SCALE)}
 CALIBRATION_SETTLE_S = 0.08  # simulated time after the tube clears the pile [s]
-CALIBRATION_BOUNDS = {"fricr": (0.005, 1.0), "fricd": (0.01, 1.5)}
+#: Box of the calibrated coefficients [-] (frics: only when it is fitted as a third parameter).
+CALIBRATION_BOUNDS = {"fricr": (0.005, 1.0), "fricd": (0.01, 1.5), "frics": (0.05, 2.0)}
 
 
 @dataclasses.dataclass
