@@ -158,7 +158,8 @@ def _group(row: dict) -> str:
 
 def plot(rows: list[dict], path: str, title: str = "", labels: dict | None = None) -> None:
     """The reachable set of `rows` (`points`) as PNG at `path`; `labels` renames the groups
-    ({group label as printed by `_group`: legend text})."""
+    ({group label as printed by `_group`, with or without its preparation digest: legend text});
+    groups that share a legend text share a colour."""
     labels = labels or {}
     from jaxdem.experiment import figure
 
@@ -166,16 +167,17 @@ def plot(rows: list[dict], path: str, title: str = "", labels: dict | None = Non
     hs = [1.0 + 0.05 * k for k in range(161)]
     for ax, key, label in ((axes[0], "base_angle_deg", "base angle atan(H / R99) [deg]"),
                            (axes[1], "angle_of_repose_deg", "flank angle [deg]")):
-        groups = sorted({_group(r) for r in rows})
+        # Points are coloured by their legend text, so groups given one label share a colour.
+        text = lambda r: labels.get(_group(r), labels.get(_group(r).split(" [")[0], _group(r)))
+        groups = sorted({text(r) for r in rows})
         for g_i, g in enumerate(groups):
-            pts = [r for r in rows if _group(r) == g and r["hard"]["pile_height_mm"]["mean"] is not None
+            pts = [r for r in rows if text(r) == g and r["hard"]["pile_height_mm"]["mean"] is not None
                    and r["hard"][key]["mean"] is not None]
             for j, r in enumerate(pts):
                 h, a = r["hard"]["pile_height_mm"], r["hard"][key]
                 ax.errorbar(a["mean"], h["mean"], xerr=a["se"] or 0.0, yerr=h["se"] or 0.0, fmt="o", ms=4,
                             color=f"C{g_i % 10}",
-                            label=(labels.get(g, labels.get(g.split(" [")[0], g)) if len(groups) > 1 or labels else None)
-                            if j == 0 else None)
+                            label=(g if len(groups) > 1 or labels else None) if j == 0 else None)
         ax.errorbar(TARGET["angle_deg"], TARGET["H_mm"], xerr=TARGET["angle_sd_deg"], fmt="*", ms=12, color="C3",
                     label="experiment")
         if key == "base_angle_deg":
