@@ -118,14 +118,18 @@ def prepare_columns(seeds=(0, 1, 2, 3), scale: str = "small", dtype: str = "floa
 ANGLE_READINGS = ("flank", "base")
 
 
+def _check_angle(angle: str) -> None:
+    if angle not in ANGLE_READINGS:
+        raise ValueError(f"angle = {angle!r} must be one of {ANGLE_READINGS}")
+
+
 def measure_soft(state, sv: dict, n_bins: int = 40, angle: str = "flank"):
     """(H [mm], angle [deg]) of a pile, differentiable (jax; ghost grains excluded): H by
     `measure.soft_pile_height` in the central disc (temperature 0.1 mm x size_scale); the angle
     by `measure.soft_angle_of_repose` on `measure.soft_radial_profile` (bins of `profile_bin`)
     for angle="flank", or atan(H / R99) with R99 from `measure.soft_footprint_radius` for
     angle="base" (the reading of a photograph's height and base; docs/physics.md §9)."""
-    if angle not in ANGLE_READINGS:
-        raise ValueError(f"angle = {angle!r} must be one of {ANGLE_READINGS}")
+    _check_angle(angle)
     r = state.radius
     rmax = 0.5 * float(packing.SIZE_DISTRIBUTIONS["river_sand"][0].max()) * sv["size_scale"]
     H = measure.soft_pile_height(state.position, r, state.active, centre_radius=max(1.0e-3, 2 * rmax),
@@ -146,8 +150,7 @@ class SlumpEnsemble(Ensemble):
 
     def __init__(self, prepared: PreparedSlump, names=("fricr", "fricd"), fixed: dict | None = None,
                  progress: bool = False, cache: str | None = None, angle: str = "flank"):
-        if angle not in ANGLE_READINGS:
-            raise ValueError(f"angle = {angle!r} must be one of {ANGLE_READINGS}")
+        _check_angle(angle)
         sv = FrozenDict(prepared.sv)
         self.angle = angle
         super().__init__(prepared, functools.partial(measure_soft, sv=sv, angle=angle), names, fixed,
@@ -186,8 +189,7 @@ def calibrate_slump(out: str, init: dict | None = None, seeds=(0, 1, 2, 3), max_
         base_scale, base = scale, {}
     else:
         raise ValueError(f"scale = {scale!r} must be one of {[*CALIBRATION_SCALES, 'small', 'full']}")
-    if angle not in ANGLE_READINGS:
-        raise ValueError(f"angle = {angle!r} must be one of {ANGLE_READINGS}")
+    _check_angle(angle)
     kw = {**base, **overrides}
     prep = prepare_columns(seeds=seeds, scale=base_scale, progress=progress, **kw)
     target, sigma = calibration_target(prep.sv)
