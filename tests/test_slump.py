@@ -10,6 +10,17 @@ import pytest
 from jaxdem.scenarios import slump
 
 
+def _load_tool(name):
+    """A documented tool of `results/` (a script, not a package module)."""
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "results", f"{name}.py")
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def test_tiny_slump_collapses_and_writes_contract(tmp_path):
     # Soft grains (E = 70 MPa, as the calibration tests use): a 32x larger time step, 3,640 steps
     # instead of 115,084, so the contract test costs its compilation, not the stepping.
@@ -38,6 +49,27 @@ def test_tiny_slump_collapses_and_writes_contract(tmp_path):
         0.5 * (np.sqrt(1 + 8 * np.pi * saved["pile_height_mm"] * 1e-3 * (R * 1e-3) ** 2 / v_fill) - 3), rel=1e-9)
     assert saved["fill_volume_cone_angle_deg"] == pytest.approx(
         np.degrees(np.arctan(np.sqrt(np.pi * (saved["pile_height_mm"] * 1e-3) ** 3 / (3 * v_fill)))), rel=1e-9)
+    # The pile's record over the lift: its first frame the lift's start (the levelled column in the
+    # tube), its last the final state, so it ends at the summary's measures.
+    h = saved["history"]
+    assert h["time_s"][0] == 0.0 and h["time_s"][-1] == pytest.approx(saved["simulated_time_s"], rel=1e-4)
+    assert len(h["time_s"]) == len(h["pile_height_mm"]) == len(h["footprint_radius_mm"]) == len(h["base_angle_deg"])
+    assert h["pile_height_mm"][-1] == pytest.approx(saved["pile_height_mm"], rel=1e-6)
+    assert h["footprint_radius_mm"][-1] == pytest.approx(R, rel=1e-6)
+    assert h["footprint_radius_mm"][0] <= 0.5 * saved["scenario_parameters"]["tube_diameter"] * 1e3 * (1 + 1e-6)
+    assert h["base_angle_deg"] == pytest.approx(np.degrees(np.arctan2(h["pile_height_mm"], h["footprint_radius_mm"])))
+    assert saved["footprint_growth_mm_per_s"] == h["footprint_growth_mm_per_s"] > 0  # still spreading at 20 ms
+    tool = _load_tool("slump_history")
+    out = tmp_path / "history.json"
+    tool.main([f"tiny={tmp_path}", "--at", "0.01", "--out", str(out), "--plot", str(tmp_path / "history.png")])
+    rec = json.load(open(out))["runs"]["tiny"]
+    assert rec["history"] == h and rec["particle_count"] == saved["particle_count"]
+    assert abs(rec["at"]["time_s"] - 0.01) <= 0.5 * saved["scenario_parameters"]["output_interval"] + 1e-9
+    assert os.path.getsize(tmp_path / "history.png") > 1000
+    with pytest.raises(ValueError, match="LABEL=FOLDER"):
+        tool.main([str(tmp_path), "--out", str(out)])
+    with pytest.raises(ValueError, match="no finished slump run"):
+        tool.main([f"none={tmp_path / 'missing'}", "--out", str(out)])
 
 
 def test_max_overlap_over_the_pair_list_equals_brute_force():

@@ -178,6 +178,10 @@ def run_slump(out: str, scale: str = "small", seed: int = 0, dtype: str = "float
         "ls_dyna": {"pile_height_mm": 7.2, "angle_of_repose_deg": 23.1},
         "wall_time_s": run.elapsed(), "particle_steps_per_s": info["lift"]["particle_steps_per_s"],
     }
+    hist = pile_history(run.path("trajectory.h5"))
+    # At rest by the energy rule, a pile can still be spreading slowly (grains gliding on the plate).
+    summary["footprint_growth_mm_per_s"] = hist["footprint_growth_mm_per_s"]
+    summary["history"] = hist
     side_view_png(run.path("side_view.png"), x, r, act,
                   title=f"slump: H = {obs['pile_height_mm']:.2f} mm, angle = {obs['angle_of_repose_deg']:.1f} deg")
     _profile_png(run.path("profile.png"), obs)
@@ -200,6 +204,43 @@ def observe(state, sv) -> dict:
             "fill_volume_cone_angle_deg": measure.equal_volume_cone_angle(H, v_fill),
             **measure.pile_shape(x, r, act, H, v_fill),
             "radial_profile_mm": {"r": (c * 1e3).tolist(), "height": [None if not np.isfinite(v) else v * 1e3 for v in h]}}
+
+
+def pile_history(trajectory_path: str, tail_s: float = 0.02) -> dict:
+    """The pile's measures at every frame of a slump trajectory (host).
+
+    A pile whose height has stopped changing may still be spreading: grains that glide on the
+    plate move the base, and with it the base angle atan(H / R99), long after H is fixed. This is
+    the record that tells the two apart.
+
+    Args:
+      trajectory_path: `trajectory.h5` of a slump run (its frames start when the lift starts).
+      tail_s: window [s] at the end over which the base's spreading rate is taken.
+
+    Returns:
+      {"time_s": time since the lift started [s], "pile_height_mm": H [mm] (as `observe`),
+       "footprint_radius_mm": R99 [mm], "base_angle_deg": atan(H / R99) [deg],
+       "kinetic_energy_J": total kinetic energy [J], "footprint_growth_mm_per_s": the slope of R99
+       over the last `tail_s` [mm/s] (NaN with fewer than two frames there)}; lists of floats.
+    """
+    from ..io import read_trajectory
+
+    if not (math.isfinite(tail_s) and tail_s > 0):
+        raise ValueError(f"pile_history: tail_s = {tail_s} [s] must be > 0")
+    tr = read_trajectory(trajectory_path)
+    t = np.asarray(tr["time"], float)
+    t = t - t[0]
+    H, R = [], []
+    for x, r, act in zip(tr["position"], tr["radius"], tr["active"]):
+        act = np.asarray(act, bool)
+        H.append(measure.pile_height(x, r, act, centre_radius=max(1.0e-3, 2 * float(np.max(r)))))
+        R.append(measure.footprint_radius(x, r, act))
+    H, R = np.asarray(H), np.asarray(R)
+    tail = t >= t[-1] - tail_s * (1 + 1e-9)
+    growth = float(np.polyfit(t[tail], R[tail] * 1e3, 1)[0]) if tail.sum() >= 2 else math.nan
+    return {"time_s": t.tolist(), "pile_height_mm": (H * 1e3).tolist(), "footprint_radius_mm": (R * 1e3).tolist(),
+            "base_angle_deg": np.degrees(np.arctan2(H, R)).tolist(),
+            "kinetic_energy_J": np.asarray(tr["kinetic_energy"], float).tolist(), "footprint_growth_mm_per_s": growth}
 
 
 def measure_hard(state, sv) -> dict:
