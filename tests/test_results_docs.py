@@ -138,7 +138,7 @@ def test_pages_read_as_a_product():
 
 @pytest.mark.parametrize("script", ["results/drop/drop_case.py", "calibration/valley_region.py",
                                     "calibration/calibrate_slump.py", "results/law_options.py",
-                                    "calibration/evaluations.py"])
+                                    "calibration/evaluations.py", "results/slump_history.py"])
 def test_documented_tools_show_help(script):
     r = subprocess.run([sys.executable, os.path.join(ROOT, script), "--help"], capture_output=True, text=True,
                        timeout=120, cwd=ROOT)
