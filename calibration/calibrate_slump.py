@@ -187,7 +187,8 @@ def main(argv=None):
     ap.add_argument("--truth", default=None, help="synthetic truth, e.g. fricr=0.1,fricd=0.3 (default %s)" % TRUTH)
     ap.add_argument("--settle-ms", type=float, default=None,
                     help="simulated time after the tube has cleared the pile [ms] (default: "
-                         "jaxdem.scenarios.slump_calibration.CALIBRATION_SETTLE_S, 80 ms)")
+                         "jaxdem.scenarios.slump_calibration.CALIBRATION_SETTLE_S, 200 ms: the pile at rest; the stored "
+                         "fits before it name theirs)")
     ap.add_argument("--tag", default="", help="suffix of the result files of every stage (summary{tag}.json, "
                     "synthetic_*{tag}.json, grid_baseline{tag}.json): keeps earlier runs")
     ap.add_argument("--lift-speeds", default=None,

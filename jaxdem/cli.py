@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 
@@ -104,6 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--angle", choices=["base", "flank"], default="base",
                      help="angle compared with the experiment's 21.3 deg: atan(H / R99) (default; docs/physics.md "
                           "§9 says why) or the flank fit of the radial profile")
+    cal.add_argument("--settle-ms", type=float, default=None,
+                     help="simulated time after the tube has cleared the pile [ms] at which the piles are measured "
+                          "(default 200: at rest)")
     cal.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a parameter (repeatable)")
     cal.add_argument("--out", required=True, help="output folder")
     cal.add_argument("--quiet", action="store_true")
@@ -117,6 +121,13 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--liggghts-dump", default=None, help="start from a column LIGGGHTS settled (text dump "
                    "id radius x y z ...; benchmarks/bench_vs_liggghts.py makes one) instead of the shipped one")
     return ap
+
+
+def _merge_settle(settle: dict, sets: dict) -> dict:
+    """`--settle-ms` and the `--set` values together; naming the measuring time twice is refused."""
+    if settle and "settle_s" in sets:
+        raise ValueError("the measuring time is given twice: use --settle-ms or --set settle_s, not both")
+    return {**sets, **settle}
 
 
 def main(argv=None) -> int:
@@ -183,13 +194,18 @@ def main(argv=None) -> int:
                     init[k.strip()] = float(v)
                 except ValueError:
                     raise ValueError(f"--init field '{k.strip()}' [-] must be a number, got {v!r}") from None
+            settle = {}
+            if args.settle_ms is not None:
+                if not (math.isfinite(args.settle_ms) and args.settle_ms >= 0):
+                    raise ValueError(f"--settle-ms = {args.settle_ms} [ms] must be >= 0")
+                settle = {"settle_s": args.settle_ms * 1e-3}
             seeds = tuple(int(v) for v in args.seeds.split(",") if v.strip())
             if not seeds:
                 raise ValueError("--seeds needs at least one seed")
             summary = slump_calibration.calibrate_slump(args.out, init={"fricr": 0.1, "fricd": 0.3, **init}, seeds=seeds,
                                             max_iter=args.max_iter, scale=args.scale, progress=not args.quiet,
                                             angle=args.angle, direction=args.direction,
-                                            **parse_sets(args.set))
+                                            **_merge_settle(settle, parse_sets(args.set)))
             print(json.dumps({k: summary.get(k) for k in ("target", "initial", "fitted", "achieved", "gradient_method",
                                                           "simulations")}, indent=1, default=str))
             print(f"summary in {args.out}/summary.json")

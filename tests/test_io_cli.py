@@ -85,6 +85,11 @@ def test_cli_calibrate_rejects_bad_init(tmp_path, capsys):
     assert main(["calibrate", "slump", "--init", "fricr=abc", "--out", str(tmp_path)]) == 2
     assert "fricr" in capsys.readouterr().err
     assert main(["calibrate", "slump", "--init", "NDAMP=0.5", "--out", str(tmp_path)]) == 2
+    assert main(["calibrate", "slump", "--settle-ms", "-5", "--out", str(tmp_path)]) == 2
+    assert "--settle-ms" in capsys.readouterr().err
+    assert main(["calibrate", "slump", "--settle-ms", "5", "--set", "settle_s=0.01", "--out", str(tmp_path)]) == 2
+    assert "settle" in capsys.readouterr().err
+    assert not os.listdir(tmp_path)  # refused before any work
 
 
 def test_cli_calibrate_runs_end_to_end_and_replays_on_a_second_call(tmp_path):
@@ -96,13 +101,14 @@ def test_cli_calibrate_runs_end_to_end_and_replays_on_a_second_call(tmp_path):
 
     out = tmp_path / "fit"
     tiny = ["--set", "tube_diameter=3e-3", "--set", "fill_height=2e-3", "--set", "lift_speed=0.3",
-            "--set", "prep_time=0.006", "--set", "relax_time=0.001", "--set", "settle_s=0.004"]
+            "--set", "prep_time=0.006", "--set", "relax_time=0.001", "--settle-ms", "4"]
     argv = ["calibrate", "slump", "--scale", "small", "--seeds", "0,1", "--max-iter", "1", "--quiet",
             "--set", "size_scale=2", "--set", "youngs_modulus=70e6", *tiny, "--out", str(out)]
     assert main(argv) == 0
     s = json.loads((out / "summary.json").read_text())
     assert s["angle"] == "base" and s["loss_weights"] != "experiment only"
     assert s["direction"] == "gauss_newton" and s["gradient_method"] == "crn_fd"
+    assert s["scale"]["settle_after_clear_s"] == pytest.approx(0.004)
     assert len(s["loss_history"]) == 1 and set(s["fitted"]) == {"fricr", "fricd"}
     assert 0.005 < s["fitted"]["fricr"] < 1.0 and 0.01 < s["fitted"]["fricd"] < 1.5
     files = sorted(p.name for p in (out / "evaluations").iterdir())

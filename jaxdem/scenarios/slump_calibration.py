@@ -33,7 +33,10 @@ REDUCED_SCALE = {"tube_diameter": 7.0e-3, "fill_height": 4.0e-3, "size_scale": 2
                  "prep_time": 0.03, "relax_time": 0.005, "youngs_modulus": 70e6}
 #: Calibration scale name -> (the slump scenario's scale, its overrides).
 CALIBRATION_SCALES = {"mid": ("full", MID_SCALE), "reduced": ("small", REDUCED_SCALE)}
-CALIBRATION_SETTLE_S = 0.08  # simulated time after the tube clears the pile [s]
+#: Simulated time after the tube clears the pile [s]: the pile at rest. At the paper's values the
+#: height stops changing 80 ms after clearing, but a tall concave pile's base keeps spreading for
+#: 130-150 ms (docs/results.md, "The mid-scale fits at full scale").
+CALIBRATION_SETTLE_S = 0.2
 #: Box of the calibrated coefficients [-] (frics: only when it is fitted as a third parameter).
 CALIBRATION_BOUNDS = {"fricr": (0.005, 1.0), "fricd": (0.01, 1.5), "frics": (0.05, 2.0)}
 
@@ -174,7 +177,9 @@ def calibrate_slump(out: str, init: dict | None = None, seeds=(0, 1, 2, 3), max_
     the last half of the iterates); writes
     `out/summary.json` after every iteration and every member run to `out/evaluations/` (the same
     call after an interruption replays them and continues). scale: a name of `CALIBRATION_SCALES`
-    ("mid", "reduced") or a slump scale ("small", "full"); `overrides`: slump fields and Params.
+    ("mid", "reduced") or a slump scale ("small", "full"); `overrides`: slump fields and Params,
+    and `settle_s`, the simulated time [s] after the tube has cleared the pile at which the piles
+    are measured (default `CALIBRATION_SETTLE_S`, at rest).
     seed_noise: weight the loss by the experiment's sigma and the ensemble mean's seed noise at
     `init` together (`calibrate.noise_weighted_sigma`; needs two or more seeds). angle: the
     reading of the pile's angle compared with the experiment (`ANGLE_READINGS`; default "base",
