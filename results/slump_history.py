@@ -41,7 +41,8 @@ def collect(label: str, folder: str, at: float | None = None) -> dict:
         raise ValueError(f"{label}: {folder} holds no finished slump run (summary.json: {e.strerror})") from None
     if summary.get("scenario") != "slump":
         raise ValueError(f"{label}: {folder} is a {summary.get('scenario')!r} run, not a slump")
-    hist = slump.pile_history(os.path.join(folder, "trajectory.h5"))
+    # Summaries written since the slump records its history carry it; older ones are measured again.
+    hist = summary.get("history") or slump.pile_history(os.path.join(folder, "trajectory.h5"))
     rec = {"folder": folder, **{k: summary.get(k) for k in KEYS},
            "parameters": {k: summary["parameters"].get(k) for k in PARAMS},
            "scenario_parameters": {k: summary["scenario_parameters"].get(k) for k in SCENARIO},

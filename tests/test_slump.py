@@ -66,6 +66,14 @@ def test_tiny_slump_collapses_and_writes_contract(tmp_path):
     assert rec["history"] == h and rec["particle_count"] == saved["particle_count"]
     assert abs(rec["at"]["time_s"] - 0.01) <= 0.5 * saved["scenario_parameters"]["output_interval"] + 1e-9
     assert os.path.getsize(tmp_path / "history.png") > 1000
+    # A summary without the record (written before it existed): measured again from the trajectory.
+    old = tmp_path / "old"
+    old.mkdir()
+    shutil.copy(tmp_path / "trajectory.h5", old / "trajectory.h5")
+    json.dump({k: v for k, v in saved.items() if k != "history"}, open(old / "summary.json", "w"))
+    tool.main([f"old={old}", "--out", str(out)])
+    again = json.load(open(out))["runs"]["old"]["history"]
+    assert again["time_s"] == pytest.approx(h["time_s"]) and again["base_angle_deg"] == pytest.approx(h["base_angle_deg"])
     with pytest.raises(ValueError, match="LABEL=FOLDER"):
         tool.main([str(tmp_path), "--out", str(out)])
     with pytest.raises(ValueError, match="no finished slump run"):
