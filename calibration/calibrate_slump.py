@@ -28,16 +28,19 @@ import time
 import numpy as np
 
 PAPER = {"fricr": 0.1, "fricd": 0.3}
+#: The coefficients a fit may name (`--fit`) and their Table 3 values [-].
+FITTABLE = {"fricr": 0.1, "fricd": 0.3, "frics": 0.3}
 BOUNDS = cal = slump = None  # set by _load(): jaxdem is imported after the arguments are parsed
 
 
-def _load():
+def _load(precision="float64"):
     global BOUNDS, cal, slump
     import jaxdem
     from jaxdem import calibrate as cal_
     from jaxdem.scenarios import slump_calibration as slump_
 
-    jaxdem.enable_float64()  # resting piles need float64
+    if precision == "float64":
+        jaxdem.enable_float64()  # the mid-scale piles rest only in float64 at the paper's small overlaps
     cal, slump, BOUNDS = cal_, slump_, slump_.CALIBRATION_BOUNDS
 TRUTH = {"fricr": 0.3, "fricd": 0.6}
 STARTS = [{"fricr": 0.1, "fricd": 0.3}, {"fricr": 0.7, "fricd": 0.15}, {"fricr": 0.05, "fricd": 1.0},
@@ -53,21 +56,27 @@ def targets(sv):
 
 
 def param_uncertainty(summary):
-    """Seed-noise uncertainty of the fitted parameters: the ensemble-mean output's standard error
-    (member spread / sqrt(M) at the fitted point) mapped through the last Jacobian's inverse."""
+    """Uncertainty of the fitted parameters through the last Jacobian's inverse: "sd" from the
+    seed noise (the ensemble mean's standard error, member spread / sqrt(M) at the fitted point;
+    NaN with one member) and "sd_experiment" from the experiment's own sigma (how far the
+    parameters move while the outputs stay within one sigma of the target)."""
     it = summary["iterations"][-1]
     J = np.asarray(it["jacobian"])
     Y = np.asarray(summary["achieved_members"])
-    cov_y = np.cov(Y.T) / Y.shape[0]
+    sig = np.asarray([summary["sigma"][k] for k in summary["target"]])
+    cov_y = np.cov(Y.T) / Y.shape[0] if Y.shape[0] > 1 else np.full((Y.shape[1], Y.shape[1]), np.nan)
     try:
-        cov_t = cal.parameter_covariance(J, cov_y, [summary["sigma"][k] for k in summary["target"]])
+        cov_t = cal.parameter_covariance(J, cov_y, sig)
+        cov_e = cal.parameter_covariance(J, np.diag(sig**2), sig)
     except np.linalg.LinAlgError:
         return None
-    sd = np.sqrt(np.diag(cov_t))
+    sd, sd_e = np.sqrt(np.diag(cov_t)), np.sqrt(np.diag(cov_e))
     corr = cov_t / np.outer(sd, sd)
-    return {"sd": dict(zip(summary["fitted"], sd.tolist())),
-            # One coefficient for two parameters, the matrix (in the order of "fitted") for more.
-            "correlation": float(corr[0, 1]) if len(sd) == 2 else corr.tolist(),
+    corr_e = cov_e / np.outer(sd_e, sd_e)
+    # One coefficient for two parameters, the matrix (in the order of "fitted") for more.
+    pick = (lambda c: float(c[0, 1])) if len(sd) == 2 else (lambda c: c.tolist())
+    return {"sd": dict(zip(summary["fitted"], sd.tolist())), "correlation": pick(corr),
+            "sd_experiment": dict(zip(summary["fitted"], sd_e.tolist())), "correlation_experiment": pick(corr_e),
             "jacobian_condition_number": float(np.linalg.cond(J))}
 
 
@@ -158,8 +167,6 @@ def parse_fixed(text: str) -> dict:
         if "=" not in item:
             raise ValueError(f"--fix item {item!r} must be name=value, e.g. frics=1.5")
         k, v = (t.strip() for t in item.split("=", 1))
-        if k in PAPER:
-            raise ValueError(f"--fix field {k!r} is fitted; fix other Params fields only")
         if k not in PARAM_UNITS:
             raise ValueError(f"--fix field {k!r} is not a Params field; one of {sorted(PARAM_UNITS)}")
         out[k] = float(v)
@@ -177,8 +184,9 @@ def main(argv=None):
     ap.add_argument("--budget", type=int, default=0, help="grid budget (default: the real fit's simulations)")
     ap.add_argument("--lr0", type=float, default=0.5, help="adam learning rate of the first iteration (logit space)")
     ap.add_argument("--lr-decay", type=float, default=0.9, help="learning rate factor per iteration")
-    ap.add_argument("--fitted", default="average", choices=("average", "last", "best"),
-                    help="fitted point: mean of the last half of the iterates, last iterate, or lowest estimated loss")
+    ap.add_argument("--fitted", default="average", choices=("average", "last", "best", "step"),
+                    help="fitted point: mean of the last half of the iterates, last iterate, lowest estimated loss, "
+                         "or the last iterate moved by its step (with --max-iter 1: one Gauss-Newton step)")
     ap.add_argument("--direction", default="gradient", choices=("gradient", "gauss_newton"),
                     help="optimiser direction: the loss gradient (adam) or Levenberg-Marquardt steps (sgd)")
     ap.add_argument("--lm-damping", type=float, default=0.1, help="Levenberg-Marquardt damping (gauss_newton)")
@@ -204,9 +212,12 @@ def main(argv=None):
     ap.add_argument("--seed-noise", action="store_true",
                     help="weight the loss by sqrt(sigma_experiment^2 + se_seed^2), se_seed the "
                          "ensemble mean's standard error at the start (one more evaluation; cal.noise_weighted_sigma)")
-    ap.add_argument("--scale", default="mid", choices=("mid", "reduced"),
+    ap.add_argument("--scale", default="mid", choices=("mid", "reduced", "full"),
                     help="mid: the paper's tube, grains x 2 (default); reduced: tube and fill halved as well (the "
-                         "stored fits)")
+                         "stored fits); full: the paper's grain sizes, E 70 MPa (about 28,000 grains per column)")
+    ap.add_argument("--precision", default="float64", choices=("float64", "float32"),
+                    help="float64 (default; the stored mid-scale fits) or float32 (the full scale: its piles rest "
+                         "in float32, docs/results.md, and a member run is about twice as fast)")
     ap.add_argument("--angle", default="base", choices=("flank", "base"),
                     help="angle compared with the experiment's 21.3 deg: base (atan(H / R99), default; "
                          "docs/physics.md §9 says why) or flank (the fit of the radial profile between 0.2 and "
@@ -216,7 +227,7 @@ def main(argv=None):
                          "(repeatable; the stored fits name the paper-text wall reading: rolling_wall=same, "
                          "wall_sliding=static_dynamic)")
     a = ap.parse_args(argv)
-    _load()
+    _load(a.precision)
     if a.settle_ms is None:
         a.settle_ms = slump.CALIBRATION_SETTLE_S * 1e3
 
@@ -233,12 +244,14 @@ def main(argv=None):
         return out
 
     names = tuple(k.strip() for k in a.fit.split(",") if k.strip())
-    if names not in (("fricr", "fricd"), ("fricr", "fricd", "frics")):
-        raise ValueError(f"--fit {a.fit!r} must be fricr,fricd or fricr,fricd,frics")
-    with_frics = (lambda d: {**d, "frics": d.get("frics", 0.3)}) if "frics" in names else dict
-    truth_d = parse_point(a.truth, "--truth", with_frics(TRUTH)) if a.truth else with_frics(TRUTH)
-    init_d = parse_point(a.init, "--init", with_frics(PAPER)) if a.init else with_frics(PAPER)
-    starts = [with_frics(st) for st in STARTS]
+    if not names or len(set(names)) != len(names) or not set(names) <= set(FITTABLE):
+        raise ValueError(f"--fit {a.fit!r} must name one to three different coefficients of {', '.join(FITTABLE)}")
+    names = tuple(k for k in FITTABLE if k in names)
+    # Starts and truths hold exactly the fitted coefficients (the paper's Table 3 value where unnamed).
+    only = lambda d: {k: d.get(k, FITTABLE[k]) for k in names}
+    truth_d = parse_point(a.truth, "--truth", only(TRUTH)) if a.truth else only(TRUTH)
+    init_d = parse_point(a.init, "--init", only(PAPER)) if a.init else only(PAPER)
+    starts = [only(st) for st in STARTS]
     fkw = dict(lr0=a.lr0, decay=a.lr_decay, fitted=a.fitted, direction=a.direction, lm_damping=a.lm_damping)
     stages = {"study", "real", "synthetic", "grid"} if a.stage == "all" else set(a.stage.split(","))
     clock = time.perf_counter()
@@ -268,7 +281,7 @@ def main(argv=None):
     os.makedirs(a.out, exist_ok=True)  # after every check: a refused command leaves nothing behind
     base_scale, base = slump.CALIBRATION_SCALES[a.scale]
     prep = slump.prepare_columns(seeds=seeds, scale=base_scale, progress=False, settle_s=a.settle_ms * 1e-3,
-                                 **{**base, **laws})
+                                 dtype=a.precision, **{**base, **laws})
     prep_s = time.perf_counter() - clock
     cache = os.path.join(a.out, "evaluations")  # every member run: a rerun of the command replays them
     model = slump.SlumpEnsemble(prep, names=names, fixed=fixed, progress=True, cache=cache, angle=a.angle)
@@ -290,9 +303,12 @@ def main(argv=None):
     scaled = {"reduced": "tube 14->7 mm, fill 8->4 mm, grain diameters x2, E 70 GPa -> 70 MPa, lift 0.05 -> 0.1 m/s; "
                          "H target 7.0 mm -> 7.0/8.0 x fill = 3.5 mm, angle target 21.3 +- 0.9 deg kept; ",
               "mid": "the paper's tube and fill, grain diameters x2, E 70 GPa -> 70 MPa, lift 0.1 m/s; "
-                     "targets H 7.0 mm, angle 21.3 +- 0.9 deg; "}[a.scale]
-    scale = {"name": {"reduced": "calibration (reduced)", "mid": "mid"}[a.scale], "overrides": base, **prep.describe(),
-             "preparation_wall_time_s": prep_s, "machine": "2-core CPU (shared)", "dtype": "float64",
+                     "targets H 7.0 mm, angle 21.3 +- 0.9 deg; ",
+              "full": "the paper's tube, fill and grain sizes, E 70 GPa -> 70 MPa, lift 0.1 m/s; "
+                      "targets H 7.0 mm, angle 21.3 +- 0.9 deg; "}[a.scale]
+    scale = {"name": {"reduced": "calibration (reduced)", "mid": "mid", "full": "full"}[a.scale], "overrides": base,
+             **prep.describe(), "preparation_wall_time_s": prep_s, "machine": "2-core CPU (shared)",
+             "dtype": a.precision,
              "scaled": scaled + f"measured {a.settle_ms:g} ms after the tube has cleared the pile"
                        + (f"; lifted with {fixed} (columns prepared at the defaults)" if fixed else "")
                        + (f"; laws {laws}" if laws else ""),
@@ -300,7 +316,7 @@ def main(argv=None):
     print(f"[prepare] {prep.describe()['grains_per_seed']} grains, {prep.n_steps} lift steps, {prep_s:.0f} s",
           file=sys.stderr)
     if "study" in stages:
-        study(model, a.out)
+        study(model, a.out, only(PAPER))
     if "real" in stages:
         s = fit(model, target, sigma, init_d, os.path.join(a.out, f"summary{a.tag}.json"), a.max_iter,
                 {"scale": scale, "seeds": list(seeds), "stage": f"real fit to the experiment's target ({a.scale} scale)",
@@ -346,7 +362,8 @@ def main(argv=None):
             real = os.path.join(a.out, f"summary{a.tag}.json")
             budget = json.load(open(real))["simulations"] if os.path.exists(real) else 8 * 4 * len(seeds) + len(seeds)
         g = cal.grid_search(model, target, sigma, BOUNDS, budget, out=os.path.join(a.out, f"grid_baseline{a.tag}.json"),
-                            extra={"scale": scale, "seeds": list(seeds)}, log_axes=("fricr", "fricd"))
+                            extra={"scale": scale, "seeds": list(seeds)},
+                            log_axes=tuple(k for k in ("fricr", "fricd") if k in names))
         print(json.dumps({k: g[k] for k in ("fitted", "achieved", "achieved_loss", "simulations")}), file=sys.stderr)
     print(f"[done] {time.perf_counter() - clock:.0f} s", file=sys.stderr)
 

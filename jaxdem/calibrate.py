@@ -334,8 +334,9 @@ def calibrate(model, target: dict, sigma: dict, init: dict, bounds: dict, *, met
     `crn_fd_jacobian` with `fd_steps`; 'jvp': `jvp_jacobian`), times d theta / d u.
     Stops after `max_iter` gradient evaluations or when L < `loss_tol`. `fitted`: 'average' (the
     mean, in u, of the last half of the iterates: Polyak-Ruppert averaging, robust to the noise of
-    the ensemble estimate), 'last', or 'best' (lowest estimated loss; biased low by the noise: the
-    winner's curse). The fitted point is evaluated once more ('achieved').
+    the ensemble estimate), 'last', 'best' (lowest estimated loss; biased low by the noise: the
+    winner's curse) or 'step' (the last iterate moved by its own step: with `max_iter` = 1, one
+    Gauss-Newton step from `init`). The fitted point is evaluated once more ('achieved').
 
     `direction`: 'gradient' (optax consumes dL/du; default optimizer adam(learning_rate)) or
     'gauss_newton' (Levenberg-Marquardt: optax consumes -du with du = -(Ju^T Ju + lm_damping
@@ -348,6 +349,12 @@ def calibrate(model, target: dict, sigma: dict, init: dict, bounds: dict, *, met
     `out` after every iteration. Returns it.
     """
     import optax
+
+    rules = {"average": "mean (logit space) of the last half of the iterates", "last": "last iterate",
+             "best": "lowest estimated loss",
+             "step": "the point after the last iterate's step (the last iterate if the loss was below tolerance)"}
+    if fitted not in rules:
+        raise ValueError(f"Field 'fitted' = {fitted!r} must be one of {sorted(rules)}")
 
     names = tuple(model.names)
     bt = BoxTransform.from_dict({k: bounds[k] for k in names})
@@ -418,12 +425,10 @@ def calibrate(model, target: dict, sigma: dict, init: dict, bounds: dict, *, met
         updates, opt_state = opt.update(jnp.asarray(descent), opt_state, u)
         u = optax.apply_updates(u, updates)
     us = [bt.to_unconstrained(np.array([it["theta"][k] for k in names])) for it in summary["iterations"]]
-    rules = {"average": "mean (logit space) of the last half of the iterates", "last": "last iterate",
-             "best": "lowest estimated loss"}
-    if fitted not in rules:
-        raise ValueError(f"Field 'fitted' = {fitted!r} must be one of {sorted(rules)}")
     if fitted == "best":
         theta_fit = best[1]
+    elif fitted == "step":
+        theta_fit = bt.to_physical(np.asarray(u))
     elif fitted == "last":
         theta_fit = bt.to_physical(us[-1])
     else:

@@ -93,9 +93,11 @@ def build_parser() -> argparse.ArgumentParser:
     cal = sub.add_parser("calibrate", help="fit fricr and fricd to the slump test with optax (writes DIR/summary.json)",
                          formatter_class=argparse.RawDescriptionHelpFormatter, epilog=epilog)
     cal.add_argument("scenario", choices=["slump"])
-    cal.add_argument("--scale", choices=["mid", "reduced", "small", "full"], default="mid",
+    cal.add_argument("--scale", choices=["mid", "reduced", "full", "small"], default="mid",
                      help="mid: the paper's tube with grains x 2 and E 70 MPa (calibration/README.md); reduced: "
-                          "tube and fill halved as well; small, full: the slump scenario's own sizes (full: GPU work)")
+                          "tube and fill halved as well; full: the paper's grain sizes with E 70 MPa (about 28,000 "
+                          "grains per column; a member run takes tens of minutes on a CPU core); small: the slump "
+                          "scenario's small scale")
     cal.add_argument("--init", default="fricr=0.1,fricd=0.3", help="starting point, e.g. fricr=0.3,fricd=0.1")
     cal.add_argument("--seeds", default="0,1,2,3", help="comma-separated specimen seeds of the ensemble")
     cal.add_argument("--max-iter", type=int, default=6, help="optimiser iterations (default %(default)s)")

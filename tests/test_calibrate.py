@@ -133,6 +133,29 @@ def test_gauss_newton_direction_recovers_the_linear_model_in_a_few_iterations():
         cal.calibrate(m, target, {"H_mm": 0.1, "angle_deg": 0.9}, init, bounds, direction="newton", **kw)
 
 
+def test_step_rule_is_one_gauss_newton_step_and_is_evaluated():
+    """fitted='step' with max_iter=1: the start moved by the stored Levenberg-Marquardt step (on a
+    linear model with a small damping, close to the truth), and the final evaluation is at that point."""
+    m = _Quadratic()
+    truth = np.array([0.3, 0.6])
+    y = m.A @ truth + m.b + m.noise.mean(0)
+    target = {"H_mm": y[0], "angle_deg": y[1]}
+    bounds = {"fricr": (0.005, 1.0), "fricd": (0.01, 1.5)}
+    s = cal.calibrate(m, target, {"H_mm": 0.1, "angle_deg": 0.9}, {"fricr": 0.25, "fricd": 0.5}, bounds,
+                      fd_steps={"fricr": 0.05, "fricd": 0.05}, direction="gauss_newton", lm_damping=1e-6,
+                      max_iter=1, loss_tol=0.0, progress=False, fitted="step")
+    bt = cal.BoxTransform.from_dict(bounds)
+    u0 = bt.to_unconstrained(np.array([0.25, 0.5]))
+    expect = bt.to_physical(u0 + np.asarray(s["iterations"][0]["gauss_newton_step_u"]))
+    assert [s["fitted"]["fricr"], s["fitted"]["fricd"]] == pytest.approx(expect.tolist(), rel=1e-6)
+    assert s["fitted"]["fricr"] == pytest.approx(0.3, abs=0.02) and s["fitted"]["fricd"] == pytest.approx(0.6, abs=0.02)
+    np.testing.assert_allclose(list(s["achieved"].values()), m.evaluate(expect).mean(0), rtol=1e-6)
+    assert s["simulations"] == 4 * 3 + 3 and "step" in s["fitted_rule"]
+    with pytest.raises(ValueError, match="fitted"):
+        cal.calibrate(m, target, {"H_mm": 0.1, "angle_deg": 0.9}, {"fricr": 0.25, "fricd": 0.5}, bounds,
+                      max_iter=1, progress=False, fitted="final")
+
+
 def test_stacked_model_fits_two_experiments_that_one_cannot_separate():
     """Two linear 'experiments' each of rank 1 (outputs depend on one combination of the two
     parameters, like a slump's H and angle tied by the pile's volume): neither alone identifies
@@ -289,8 +312,9 @@ def test_noise_weighted_sigma_adds_the_standard_error_of_the_mean():
 
 
 def test_study_script_refuses_a_bad_fit_choice_before_any_work(tmp_path):
-    """calibration/calibrate_slump.py --fit: two or three coefficients; a fixed value may not be a
-    fitted one; a start outside the box is refused (all before the columns are prepared)."""
+    """calibration/calibrate_slump.py --fit: one to three different coefficients of fricr, fricd,
+    frics; a fixed value may not be a fitted one; a start names fitted coefficients only, inside
+    the box (all refused before the columns are prepared)."""
     import importlib.util
     import os
 
@@ -300,7 +324,14 @@ def test_study_script_refuses_a_bad_fit_choice_before_any_work(tmp_path):
     spec.loader.exec_module(mod)
     out = tmp_path / "never"
     with pytest.raises(ValueError, match="--fit"):
-        mod.main(["--stage", "real", "--fit", "fricr,frics", "--out", str(out)])
+        mod.main(["--stage", "real", "--fit", "fricr,fric", "--out", str(out)])
+    with pytest.raises(ValueError, match="--fit"):
+        mod.main(["--stage", "real", "--fit", "fricr,fricr", "--out", str(out)])
+    with pytest.raises(ValueError, match="--init field 'fricd'"):
+        mod.main(["--stage", "real", "--fit", "fricr,frics", "--fix", "fricd=0.08", "--init", "fricd=0.2",
+                  "--out", str(out)])
+    with pytest.raises(ValueError, match="fitted coefficient"):
+        mod.main(["--stage", "real", "--fit", "fricr,frics", "--fix", "frics=1.0", "--out", str(out)])
     with pytest.raises(ValueError, match="fitted coefficient"):
         mod.main(["--stage", "real", "--fit", "fricr,fricd,frics", "--fix", "frics=1.0", "--out", str(out)])
     with pytest.raises(ValueError, match="frics"):

@@ -31,8 +31,12 @@ MID_SCALE = {"size_scale": 2.0, "youngs_modulus": 70e6, "lift_speed": 0.1}
 # The reduced scale of the first study: tube and fill halved as well (about 380 grains per column).
 REDUCED_SCALE = {"tube_diameter": 7.0e-3, "fill_height": 4.0e-3, "size_scale": 2.0, "lift_speed": 0.1,
                  "prep_time": 0.03, "relax_time": 0.005, "youngs_modulus": 70e6}
+# The paper's grain sizes (about 28,000 per column) with the mid scale's softened E and lift: the
+# scale of the confirmations (docs/results.md: E 70 MPa does not move H or the angle beyond the
+# seed noise).
+FULL_SCALE = {"youngs_modulus": 70e6, "lift_speed": 0.1}
 #: Calibration scale name -> (the slump scenario's scale, its overrides).
-CALIBRATION_SCALES = {"mid": ("full", MID_SCALE), "reduced": ("small", REDUCED_SCALE)}
+CALIBRATION_SCALES = {"mid": ("full", MID_SCALE), "reduced": ("small", REDUCED_SCALE), "full": ("full", FULL_SCALE)}
 #: Simulated time after the tube clears the pile [s]: the pile at rest. At the paper's values the
 #: height stops changing 80 ms after clearing, but a tall concave pile's base keeps spreading for
 #: 130-150 ms (docs/results.md, "The mid-scale fits at full scale").
@@ -177,7 +181,7 @@ def calibrate_slump(out: str, init: dict | None = None, seeds=(0, 1, 2, 3), max_
     the last half of the iterates); writes
     `out/summary.json` after every iteration and every member run to `out/evaluations/` (the same
     call after an interruption replays them and continues). scale: a name of `CALIBRATION_SCALES`
-    ("mid", "reduced") or a slump scale ("small", "full"); `overrides`: slump fields and Params,
+    ("mid", "reduced", "full") or the slump's "small" scale; `overrides`: slump fields and Params,
     and `settle_s`, the simulated time [s] after the tube has cleared the pile at which the piles
     are measured (default `CALIBRATION_SETTLE_S`, at rest).
     seed_noise: weight the loss by the experiment's sigma and the ensemble mean's seed noise at
@@ -190,10 +194,10 @@ def calibrate_slump(out: str, init: dict | None = None, seeds=(0, 1, 2, 3), max_
 
     if scale in CALIBRATION_SCALES:
         base_scale, base = CALIBRATION_SCALES[scale]
-    elif scale in ("small", "full"):
+    elif scale == "small":
         base_scale, base = scale, {}
     else:
-        raise ValueError(f"scale = {scale!r} must be one of {[*CALIBRATION_SCALES, 'small', 'full']}")
+        raise ValueError(f"scale = {scale!r} must be one of {[*CALIBRATION_SCALES, 'small']}")
     _check_angle(angle)
     kw = {**base, **overrides}
     prep = prepare_columns(seeds=seeds, scale=base_scale, progress=progress, **kw)
