@@ -71,8 +71,11 @@ def harmonise(members, config, factor: float = 1.6, growth: float = 1.6):
     spec = grown(config.neighbors, growth)
     built = [allocate(m.position, m.radius, m.active, spec, walls=m.walls, capacity_factor=factor) for m in members]
     spec = dataclasses.replace(spec, **{k: max(getattr(b[1], k) for b in built) for k in (
-        "pair_capacity", "wall_capacity", "candidate_capacity", "cell_extra_capacity", "tri_cell_capacity",
-        "tri_row_capacity")})
+        "pair_capacity", "wall_capacity", "candidate_capacity", "cell_extra_capacity", "tri_row_capacity")})
+    if spec.tri_grids:  # members share their walls, so their grids differ only in capacity
+        spec = dataclasses.replace(spec, tri_grids=tuple(
+            dataclasses.replace(g, capacity=max(b[1].tri_grids[c].capacity for b in built))
+            for c, g in enumerate(spec.tri_grids)))
     template = max((b[0].candidates for b in built), key=lambda c: c.idx.shape[1])
     config = dataclasses.replace(config, neighbors=spec)
     out = [_rebuild(m.replace(pairs=dataclasses.replace(m.pairs, candidates=template, overflow=jnp.asarray(False))),

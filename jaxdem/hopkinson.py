@@ -40,15 +40,17 @@ def build_fem(sv, dtype):
     X = mesh.nodes
 
     def near_specimen(quads, lo, hi):
-        zc = X[quads].mean(axis=1)[:, 2]
-        return quads[(zc >= lo) & (zc <= hi)]
+        # Every side quad whose axial extent reaches into (lo, hi): a bar's axial elements are
+        # longer than the sleeve's overlap, so their centroids lie outside it.
+        z = X[quads][:, :, 2]
+        return quads[(z.max(axis=1) > lo) & (z.min(axis=1) < hi)]
 
     surfaces = {
         "incident_face": mesh.face_sets["incident/end1"],
         "transmitted_face": mesh.face_sets["transmitted/end0"],
         "sleeve_inner": mesh.face_sets["tube/inner"],
-        "incident_side": near_specimen(mesh.face_sets["incident/side"], -ov - 1e-9, 0.0),
-        "transmitted_side": near_specimen(mesh.face_sets["transmitted/side"], L, L + ov + 1e-9),
+        "incident_side": near_specimen(mesh.face_sets["incident/side"], -ov, 0.0),
+        "transmitted_side": near_specimen(mesh.face_sets["transmitted/side"], L, L + ov),
     }
     info = {"elements_incident_bar": inc.n_elements, "elements_transmitted_bar": tra.n_elements,
             "elements_tube": tube.n_elements, "nodes": mesh.n_nodes}

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["PairList", "NeighborSpec", "allocate", "maybe_rebuild", "rebuild", "remap_history", "remap_wall_history",
+__all__ = ["PairList", "NeighborSpec", "TriangleGrid", "allocate", "maybe_rebuild", "rebuild", "remap_history", "remap_wall_history",
            "remap_by_key", "pair_key", "wall_key", "brute_force_pairs"]
 
 
@@ -30,12 +30,16 @@ class NeighborSpec:
       r_max: Largest particle radius [m].
       interaction_range: Largest surface gap at which a law still acts [m] (capillary rupture).
       skin: Verlet skin [m]; the list is rebuilt when a grain moved more than skin/2.
+      wall_skin: Verlet skin of the (particle, wall) entries [m] (0: `skin`); the list is also
+        rebuilt when a wall moved more than wall_skin/2. A wider wall skin (>= skin) keeps a
+        ringing FEM surface (a soft sleeve's faces oscillating by tens of micrometres) from
+        forcing a rebuild every few steps, for more wall entries per grain.
       pair_capacity: Capacity of the per-pair list (static).
       candidate_capacity: Capacity of jax-md's candidate list, or 0 for jax-md's own choice.
       wall_capacity: Capacity of the (particle, wall) candidate list (static).
       cell_extra_capacity: Extra per-cell slots of jax-md's cell list (grown on overflow).
-      tri_cell_size, tri_grid, tri_cell_capacity: Uniform grid of the triangle search (cell
-        width [m], cells per axis, triangles per cell), used above `DENSE_TRIANGLES` triangles.
+      tri_grids: Uniform grids of the triangle search (`TriangleGrid`, one per class of
+        triangle size), used above `DENSE_TRIANGLES` triangles; () = the dense search.
       tri_row_capacity: Most triangle candidates one grain keeps (bounding-sphere test) before
         the exact distance test.
       range_scales_with_volume: The range is a capillary rupture distance computed for two r_max
@@ -54,14 +58,32 @@ class NeighborSpec:
     wall_capacity: int = 0
     cell_extra_capacity: int = 0
     range_scales_with_volume: bool = False
-    tri_cell_size: float = 0.0
-    tri_grid: tuple = ()
-    tri_cell_capacity: int = 0
+    tri_grids: tuple = ()
     tri_row_capacity: int = 0
+    wall_skin: float = 0.0
 
     @property
     def cutoff(self) -> float:
         return 2.0 * self.r_max + self.interaction_range
+
+    @property
+    def wall_reach(self) -> float:
+        """Largest surface gap [m] of a (particle, wall) entry: interaction range + wall skin."""
+        return self.interaction_range + (self.wall_skin or self.skin)
+
+
+@dataclasses.dataclass(frozen=True)
+class TriangleGrid:
+    """One uniform grid of the triangle search (hashable): the triangles whose circumradius is at
+    most `max_radius` [m] and above the previous grid's, binned by centroid in cells `cell_size`
+    [m] wide, `dims` cells per axis, at most `capacity` triangles per cell. Classes of triangle
+    size keep a few large faces (a bar's end or side) from widening the cells of many small ones
+    (a sleeve's inside) and filling them."""
+
+    max_radius: float
+    cell_size: float
+    dims: tuple
+    capacity: int
 
 
 @jax.tree_util.register_dataclass
@@ -98,8 +120,7 @@ class PairList:
 def _fns_key(spec: NeighborSpec) -> NeighborSpec:
     # jax-md's functions depend only on the box and cutoffs, not on our capacities.
     return dataclasses.replace(spec, pair_capacity=0, candidate_capacity=0, wall_capacity=0, cell_extra_capacity=0,
-                               range_scales_with_volume=False, tri_cell_size=0.0, tri_grid=(), tri_cell_capacity=0,
-                               tri_row_capacity=0)
+                               range_scales_with_volume=False, tri_grids=(), tri_row_capacity=0, wall_skin=0.0)
 
 
 @functools.lru_cache(maxsize=32)
@@ -267,7 +288,7 @@ def _wall_rows(position, radius, active, walls, spec: NeighborSpec):
 
     P, C, T = walls.counts
     W = P + C + T
-    reach = spec.interaction_range + spec.skin
+    reach = spec.wall_reach
     zeros = jnp.zeros_like(position)
     rows = []
     overflow = jnp.asarray(False)
@@ -285,16 +306,16 @@ def _wall_rows(position, radius, active, walls, spec: NeighborSpec):
     return jnp.sort(jnp.concatenate(rows, axis=1).astype(jnp.int32), axis=1), overflow
 
 
-def triangle_grid(walls, spec: NeighborSpec, margin: float = 1.25):
-    """Host-side grid for the triangle search: (cell size [m], cells per axis, per-cell capacity).
+#: Triangles join one size class while their circumradius is at most this factor times the
+#: class's smallest.
+TRIANGLE_CLASS_FACTOR = 2.0
 
-    A cell is at least (particle reach + largest triangle circumradius) wide, so a grain finds
-    every triangle it can touch among the 27 cells around it.
-    """
-    tri = np.asarray(walls.tri_vertices, float)
-    cen = tri.mean(axis=1)
-    rad = np.linalg.norm(tri - cen[:, None], axis=-1).max()
-    h = margin * (spec.r_max + spec.interaction_range + spec.skin + rad)
+
+def _grid_for(cen, rad, spec: NeighborSpec, margin: float):
+    """(cell size [m], cells per axis, per-cell capacity) of a grid for triangles with centroids
+    `cen` and circumradii `rad` [m]: a cell at least (particle reach + largest circumradius) wide,
+    so a grain finds every triangle it can touch among the 27 cells around it."""
+    h = margin * (spec.r_max + spec.wall_reach + float(rad.max()))
     lo, hi = np.asarray(spec.box_lo), np.asarray(spec.box_hi)
     dims = tuple(int(max(1, np.ceil((b - a) / h))) for a, b in zip(lo, hi))
     c = np.clip(np.floor((cen - lo) / h).astype(int), 0, np.asarray(dims) - 1)
@@ -303,22 +324,40 @@ def triangle_grid(walls, spec: NeighborSpec, margin: float = 1.25):
     return float(h), dims, int(np.ceil(per_cell * 1.5)) + 4
 
 
-def _triangle_candidates(position, radius, active, walls, spec: NeighborSpec):
-    """(N, 27 K) triangle candidates from the grid that pass a bounding-sphere test, their mask,
-    and the per-cell overflow flag."""
-    tri = walls.tri_vertices
-    T = tri.shape[0]
-    h, dims, K = spec.tri_cell_size, spec.tri_grid, spec.tri_cell_capacity
+def triangle_grid(walls, spec: NeighborSpec, margin: float = 1.25) -> tuple:
+    """Host-side grids of the triangle search (`TriangleGrid`s, for `NeighborSpec.tri_grids`): the
+    triangles sorted by circumradius fall into classes no wider than `TRIANGLE_CLASS_FACTOR`, one
+    grid each; class bounds lie halfway (geometrically) between neighbouring classes. Capacities
+    of `spec.tri_grids` of the same classes are kept if larger."""
+    tri = np.asarray(walls.tri_vertices, float)
+    cen = tri.mean(axis=1)
+    rad = np.linalg.norm(tri - cen[:, None], axis=-1).max(axis=1)
+    order = np.argsort(rad)
+    classes, start = [], 0
+    for k in range(1, len(order) + 1):
+        if k == len(order) or rad[order[k]] > TRIANGLE_CLASS_FACTOR * rad[order[start]]:
+            classes.append(order[start:k])
+            start = k
+    grids = []
+    for c, idx in enumerate(classes):
+        top = math.inf if c == len(classes) - 1 else math.sqrt(rad[idx].max() * rad[classes[c + 1]].min())
+        h, dims, K = _grid_for(cen[idx], rad[idx], spec, margin)
+        old = spec.tri_grids[c].capacity if len(spec.tri_grids) == len(classes) else 0
+        grids.append(TriangleGrid(max_radius=top, cell_size=h, dims=dims, capacity=max(K, old)))
+    return tuple(grids)
+
+
+def _grid_slots(position, lo, cen, member, h, dims, K):
+    """(N, 27 K) triangle indices (T = none) in the 27 cells around each grain, of the triangles
+    `member` (T,) binned by centroid on the grid (h, dims), and the per-cell overflow flag."""
+    T = cen.shape[0]
     dims_a = jnp.asarray(dims, jnp.int32)
-    lo = jnp.asarray(spec.box_lo, position.dtype)
-    cen = jnp.mean(tri, axis=1)
-    rad = jnp.max(jnp.linalg.norm(tri - cen[:, None], axis=-1), axis=-1)
     cell = lambda x: jnp.floor((x - lo) / h).astype(jnp.int32)
+    n_cells = dims[0] * dims[1] * dims[2]
     ct = jnp.clip(cell(cen), 0, dims_a - 1)
-    flat = (ct[:, 0] * dims[1] + ct[:, 1]) * dims[2] + ct[:, 2]
+    flat = jnp.where(member, (ct[:, 0] * dims[1] + ct[:, 1]) * dims[2] + ct[:, 2], n_cells)  # others sort last
     order = jnp.argsort(flat)
     sflat = flat[order]
-    n_cells = dims[0] * dims[1] * dims[2]
     first = jnp.searchsorted(sflat, jnp.arange(n_cells, dtype=flat.dtype), side="left")
     last = jnp.searchsorted(sflat, jnp.arange(n_cells, dtype=flat.dtype), side="right")
     count = last - first
@@ -329,11 +368,30 @@ def _triangle_candidates(position, radius, active, walls, spec: NeighborSpec):
     pc = cell(position)[:, None, :] + off[None]
     inside = jnp.all((pc >= 0) & (pc < dims_a), axis=-1)
     pflat = (pc[..., 0] * dims[1] + pc[..., 1]) * dims[2] + pc[..., 2]
-    cand = jnp.where(inside[..., None], table[jnp.clip(pflat, 0, n_cells - 1)], T).reshape(position.shape[0], -1)
+    cand = jnp.where(inside[..., None], table[jnp.clip(pflat, 0, n_cells - 1)], T)
+    return cand.reshape(position.shape[0], -1), overflow
+
+
+def _triangle_candidates(position, radius, active, walls, spec: NeighborSpec):
+    """(N, 27 sum K) triangle candidates from the grids of `spec.tri_grids` that pass a
+    bounding-sphere test, their mask, and the per-cell overflow flag."""
+    tri = walls.tri_vertices
+    lo = jnp.asarray(spec.box_lo, position.dtype)
+    cen = jnp.mean(tri, axis=1)
+    rad = jnp.max(jnp.linalg.norm(tri - cen[:, None], axis=-1), axis=-1)
+    T = tri.shape[0]
+    slots, overflow, below = [], jnp.asarray(False), -jnp.inf
+    for g in spec.tri_grids:
+        member = (rad > below) & (rad <= g.max_radius)
+        c, o = _grid_slots(position, lo, cen, member, g.cell_size, g.dims, g.capacity)
+        slots.append(c)
+        overflow = overflow | o
+        below = g.max_radius
+    cand = jnp.concatenate(slots, axis=1)
     ok = cand < T
     k = jnp.where(ok, cand, 0)
     gap = jnp.linalg.norm(position[:, None] - cen[k], axis=-1) - rad[k] - radius[:, None]
-    ok = ok & (gap < spec.interaction_range + spec.skin) & active[:, None]
+    ok = ok & (gap < spec.wall_reach) & active[:, None]
     return cand, ok, overflow
 
 
@@ -355,7 +413,7 @@ def _triangle_rows_grid(position, radius, active, walls, spec: NeighborSpec):
     k = jnp.where(ok, cand, 0)
     # Exact distance, as the dense search uses: the bounding-sphere test alone keeps ~10x more.
     _, _, dist, _ = triangle_closest(position[:, None, :], walls.tri_vertices[k])
-    ok = ok & (dist - radius[:, None] < spec.interaction_range + spec.skin)
+    ok = ok & (dist - radius[:, None] < spec.wall_reach)
     return jnp.where(ok, cand, T), overflow
 
 
@@ -447,8 +505,7 @@ def allocate(position, radius, active, spec: NeighborSpec, walls=None, capacity_
         walls = cast_walls(make_walls(), position.dtype)
     W = sum(walls.counts)
     if walls.counts[2] > DENSE_TRIANGLES:
-        h, dims, K = triangle_grid(walls, spec)
-        spec = dataclasses.replace(spec, tri_cell_size=h, tri_grid=dims, tri_cell_capacity=max(K, spec.tri_cell_capacity))
+        spec = dataclasses.replace(spec, tri_grids=triangle_grid(walls, spec))
         M = int(_tri_row_count(position, radius, active, walls, spec) * 1.5) + 16
         spec = dataclasses.replace(spec, tri_row_capacity=max(M, spec.tri_row_capacity))
     wcount = int(_wall_row_count(position, radius, active, walls, spec)) if W else 0
@@ -516,13 +573,15 @@ def _remap_walls(op, ow, np_, nw, history, N: int, W: int):
 
 
 def needs_rebuild(pairs: PairList, position, spec: NeighborSpec, walls=None):
-    """True when some grain (or wall) moved more than skin/2 since the last build."""
+    """True when some grain moved more than skin/2, or some wall more than wall_skin/2, since the
+    last build. A (particle, wall) entry left out was wall_skin or more away: the grain (skin/2 <=
+    wall_skin/2) and the wall (wall_skin/2) together close at most that gap."""
     d = position - pairs.reference_position
-    d2 = jnp.max(jnp.sum(d * d, axis=-1))
+    need = jnp.max(jnp.sum(d * d, axis=-1)) > (0.5 * spec.skin) ** 2
     if walls is not None:
         from .walls import wall_displacement2
-        d2 = jnp.maximum(d2, wall_displacement2(walls, pairs.wall_reference))
-    return d2 > (0.5 * spec.skin) ** 2
+        need = need | (wall_displacement2(walls, pairs.wall_reference) > (0.5 * (spec.wall_skin or spec.skin)) ** 2)
+    return need
 
 
 def grown(spec: NeighborSpec, factor: float = 1.6) -> NeighborSpec:
@@ -531,8 +590,9 @@ def grown(spec: NeighborSpec, factor: float = 1.6) -> NeighborSpec:
                                candidate_capacity=int(spec.candidate_capacity * factor) + 64,
                                wall_capacity=int(spec.wall_capacity * factor) + 64,
                                cell_extra_capacity=max(2, 2 * spec.cell_extra_capacity),
-                               tri_cell_capacity=int(spec.tri_cell_capacity * factor) + 4 if spec.tri_grid else 0,
-                               tri_row_capacity=int(spec.tri_row_capacity * factor) + 8 if spec.tri_grid else 0)
+                               tri_grids=tuple(dataclasses.replace(g, capacity=int(g.capacity * factor) + 4)
+                                               for g in spec.tri_grids),
+                               tri_row_capacity=int(spec.tri_row_capacity * factor) + 8 if spec.tri_grids else 0)
 
 
 def maybe_rebuild(pairs: PairList, history: dict, wall_history: dict, position, radius, active, walls,

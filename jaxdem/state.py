@@ -181,7 +181,7 @@ def make_state(position, radius, *, velocity=None, angular_velocity=None, walls:
                dtype: str = "float32", wall_overlap_tolerance: float = 0.05, params=None,
                capillary_law: str | None = None, capillary_on_contact: bool | None = None,
                capillary_walls: bool | None = None, rolling_law: str | None = None,
-               laws=None) -> tuple[State, Config]:
+               laws=None, wall_skin: float | None = None) -> tuple[State, Config]:
     """Validate inputs eagerly and build the initial `State` and its `Config`.
 
     Args:
@@ -190,6 +190,8 @@ def make_state(position, radius, *, velocity=None, angular_velocity=None, walls:
       walls: `Walls` (default none).
       box_lo, box_hi: Domain corners [m] (default: the particles' bounding box, padded).
       skin: Verlet skin [m] (default 0.25 r_max).
+      wall_skin: Verlet skin of the particle-wall entries [m], >= skin (default: skin); the list
+        is rebuilt when a wall moved more than wall_skin/2 (`NeighborSpec.wall_skin`).
       interaction_range: Largest gap at which a law acts [m] (capillary rupture distance).
       laws: The law table, `jaxdem.contact.laws.Laws` or a mapping slot -> entry name (e.g.
         `laws=dict(rolling="spring_lever", capillary="lsdyna")`); default `Laws()`.
@@ -257,6 +259,8 @@ def make_state(position, radius, *, velocity=None, angular_velocity=None, walls:
         skin = 0.25 * rmax
     if not skin > 0:
         raise ValueError(f"Field 'skin' = {skin} [m] must be > 0")
+    if wall_skin is not None and not wall_skin >= skin:
+        raise ValueError(f"Field 'wall_skin' = {wall_skin} [m] must be >= skin = {skin} [m]")
     table = as_laws(laws).with_options(rolling=rolling, rolling_law=rolling_law, capillary=capillary,
                                        capillary_law=capillary_law, capillary_on_contact=capillary_on_contact,
                                        capillary_walls=capillary_walls, strict=laws is not None)
@@ -278,7 +282,8 @@ def make_state(position, radius, *, velocity=None, angular_velocity=None, walls:
     active = jnp.ones((N,), bool)
     W = sum(walls.counts)
     spec = _nb.NeighborSpec(box_lo=box_lo, box_hi=box_hi, r_max=rmax, interaction_range=float(interaction_range),
-                            skin=float(skin), pair_capacity=0, range_scales_with_volume=volume_scaled)
+                            skin=float(skin), pair_capacity=0, range_scales_with_volume=volume_scaled,
+                            wall_skin=float(wall_skin or 0.0))
     pairs, spec = _nb.allocate(xj, rj, active, spec, walls=walls)
     if W:
         # Checked on the candidate entries: a dense (particle, wall) table would not fit for FEM surfaces.

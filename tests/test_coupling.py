@@ -37,16 +37,45 @@ def test_triangle_grid_search_equals_dense_search(monkeypatch):
     walls = make_walls(planes=[dict(point=(0, 0, -1e-3), normal=(0, 0, 1))], triangles=tri)
     kw = dict(box_lo=(-4e-3, -4e-3, -1e-3), box_hi=(4e-3, 4e-3, 3e-3))
     grid_state, grid_cfg = make_state(x, r, walls=walls, **kw)
-    assert grid_cfg.neighbors.tri_grid  # the grid path was taken
+    assert grid_cfg.neighbors.tri_grids  # the grid path was taken
     monkeypatch.setattr(nb, "DENSE_TRIANGLES", 10**6)
     dense_state, dense_cfg = make_state(x, r, walls=walls, **kw)
-    assert not dense_cfg.neighbors.tri_grid
+    assert not dense_cfg.neighbors.tri_grids
     got, want = _entries(grid_state), _entries(dense_state)
     # The grid keeps every triangle the dense test keeps (it may keep a few more, by bounding sphere).
     assert want <= got, sorted(want - got)[:10]
     assert len(want) > 200 and len(got) == len(want), (len(want), len(got))
     # and the plane entries are identical
     assert {e for e in got if e[1] == 0} == {e for e in want if e[1] == 0}
+
+
+def test_large_faces_go_to_a_coarser_grid_and_the_search_still_equals_the_dense_one(monkeypatch):
+    """A fine floor (512 triangles) beside a coarsely meshed wall (8 triangles, 6x the floor's
+    circumradius): the large ones are binned on their own grid, the floor's cells stay narrow,
+    and the entries are the dense search's."""
+    from jaxdem.walls import quads_to_triangles
+
+    fn, fq = _grid_quads(16, 6e-3)
+    wn, wq = _grid_quads(2, 6e-3)
+    wn = wn[:, [2, 1, 0]] + np.array([-3.0e-3, 0.0, 3.0e-3])  # the plane x = -3 mm, z in (0, 6) mm
+    tf, _ = quads_to_triangles(fn, fq)
+    tw, _ = quads_to_triangles(wn, wq)
+    rng = np.random.default_rng(2)
+    n = 400
+    x = np.column_stack([rng.uniform(-2.8e-3, 2.8e-3, n), rng.uniform(-2.8e-3, 2.8e-3, n), rng.uniform(2.05e-4, 2.0e-3, n)])
+    x[: n // 3, 0] = rng.uniform(-2.8e-3, -2.76e-3, n // 3)  # a third within reach of the wall
+    r = np.full(n, 2e-4)
+    walls = make_walls(triangles=np.concatenate([tf, tw]), triangle_surface=[0] * len(tf) + [1] * len(tw))
+    kw = dict(box_lo=(-4e-3, -4e-3, -1e-3), box_hi=(4e-3, 4e-3, 7e-3))
+    grid_state, grid_cfg = make_state(x, r, walls=walls, **kw)
+    fine, coarse = grid_cfg.neighbors.tri_grids  # two size classes
+    assert fine.cell_size < 0.5 * coarse.cell_size  # the floor's cells did not widen
+    monkeypatch.setattr(nb, "DENSE_TRIANGLES", 10**6)
+    dense_state, _ = make_state(x, r, walls=walls, **kw)
+    got, want = _entries(grid_state), _entries(dense_state)
+    n_wall = sum(1 for e in want if e[1] >= len(tf))
+    assert n_wall > 10 and len(want) > 100
+    assert got == want, (sorted(want - got)[:10], sorted(got - want)[:10])
 
 
 def test_surface_ids_give_one_contact_per_surface():

@@ -1,6 +1,8 @@
 """Neighbour list vs brute force; history across rebuilds; overflow regrowth; lost grains."""
 
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -197,3 +199,41 @@ def test_grain_leaving_domain_is_reported_not_lost_silently():
     s, _, info = simulate.run(state, p, config, 5000, chunk=1000, progress=False)
     assert info["lost_particles"] == 1
     assert bool(s.active[0]) and not bool(s.active[1])
+
+
+def _piston_bed(wall_skin=None, n=200):
+    """Grains on a lattice under a plane piston moving down into them (gravity off)."""
+    r = 1.5e-4
+    g = np.arange(-1.2e-3, 1.21e-3, 4.2 * r)
+    X, Y, Z = np.meshgrid(g, g, np.arange(0.0, 1.0e-3, 4.2 * r), indexing="ij")
+    x = np.stack([X.ravel(), Y.ravel(), Z.ravel()], 1)[:n]
+    walls = make_walls(planes=[dict(point=(0, 0, -2 * r), normal=(0, 0, 1)),
+                               dict(point=(0, 0, 1.3e-3), normal=(0, 0, -1), velocity=(0, 0, -2.0))])
+    state, config = make_state(x, np.full(len(x), r), walls=walls, box_lo=(-2e-3, -2e-3, -1e-3),
+                               box_hi=(2e-3, 2e-3, 2e-3), wall_skin=wall_skin)
+    p = simulate.resolve_params(make_params(gravity=(0, 0, 0)), state.radius)
+    return state, config, p
+
+
+def test_wall_skin_rebuilds_less_and_misses_no_wall_contact():
+    """A wider wall skin: entries reach wall_skin from each wall, a wall moving less than
+    wall_skin/2 does not force a rebuild, and a piston pushed into a bed moves the grains as with
+    the grain skin (a missed wall contact would change their paths)."""
+    state, config, p = _piston_bed()
+    skin = config.neighbors.skin
+    wide, wcfg, _ = _piston_bed(wall_skin=4 * skin)
+    assert wcfg.neighbors.wall_skin == pytest.approx(4 * skin) and wcfg.neighbors.wall_reach > config.neighbors.wall_reach
+    assert int(wide.pairs.wall_count) >= int(state.pairs.wall_count)
+    moved = lambda s, dz: dataclasses.replace(s.walls, plane_point=s.walls.plane_point.at[1, 2].add(dz))
+    dz = -0.75 * skin  # more than skin/2, less than wall_skin/2
+    assert bool(neighbors.needs_rebuild(state.pairs, state.position, config.neighbors, moved(state, dz)))
+    assert not bool(neighbors.needs_rebuild(wide.pairs, wide.position, wcfg.neighbors, moved(wide, dz)))
+    n = int(0.6 * skin / 2.0 / float(p.dt)) * 40  # the piston travels about 12 skins
+    a, _, _ = simulate.run(state, p, config, n, chunk=n // 4, progress=False)
+    b, _, _ = simulate.run(wide, p, wcfg, n, chunk=n // 4, progress=False)
+    assert float(jnp.max(a.position[:, 2])) < float(jnp.max(state.position[:, 2])) - 2e-4  # the piston pushed the bed
+    assert int(b.pairs.rebuilds) <= int(a.pairs.rebuilds)
+    np.testing.assert_allclose(np.asarray(b.position), np.asarray(a.position), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(b.velocity), np.asarray(a.velocity), rtol=0, atol=1e-5)
+    with pytest.raises(ValueError, match="wall_skin"):
+        _piston_bed(wall_skin=0.5 * skin)

@@ -67,6 +67,8 @@ FIELDS = {
     "frame_interval": positive(50e-6, 50e-6, "s", "simulated time between trajectory frames"),
     "fem_time_step_factor": Field(0.8, 0.8, "-", "safety factor on the FEM stable time step", lo=0, hi=1,
                                   lo_open=True),
+    "wall_skin_factor": Field(4.0, 4.0, "-", "Verlet skin of the grain-face entries in grain skins (the soft "
+                              "sleeve's faces ring by tens of micrometres; 1 = the grains' skin)", lo=1),
     **law_fields("in the impact (the specimen is prepared frictionless)"),
 }
 PRECISION = "float32"  # an impact: overlaps are large
@@ -197,9 +199,10 @@ def setup(scale: str = "small", seed: int = 0, dtype: str = "float32", progress:
         params = base.replace(VOL=vol)
     walls = make_walls(triangles=mesh.nodes[tri], triangle_surface=surf_id)
     m, ov = 2.0 * R, sv["tube_overlap"]  # room for grains pushing the soft sleeve outwards
+    skin = 0.25 * float(rs.max())  # make_state's default grain skin
     dem, config = make_state(xs, rs, walls=walls, box_lo=(-m, -m, -ov), box_hi=(m, m, L + ov), dtype=dtype,
                              laws=laws_of(sv, capillary="lsdyna" if wet else "none"), params=params if wet else None,
-                             wall_overlap_tolerance=0.5)
+                             wall_overlap_tolerance=0.5, skin=skin, wall_skin=sv["wall_skin_factor"] * skin)
     params = resolve_params(params, dem.radius)
     config.check_params(params)
     dt_dem = float(params.dt)
