@@ -100,8 +100,9 @@ def run_chunks(carry, config, n_steps: int, chunk: int, stepper: Stepper, *, on_
       stop_when: predicate on the carry after a chunk that ends the run early.
 
     Returns:
-      (carry, config, info) with wall_time_s, compute_time_s, steps, regrows,
-      particle_steps_per_s, status (described bits) and lost_particles.
+      (carry, config, info) with wall_time_s, compute_time_s, steps, regrows, neighbour_rebuilds
+      (None for a carry without a list), particle_steps_per_s, status (described bits) and
+      lost_particles.
     """
     if n_steps < 0 or chunk < 1:
         raise ValueError(f"'n_steps' = {n_steps} must be >= 0 and 'chunk' = {chunk} >= 1")
@@ -111,10 +112,12 @@ def run_chunks(carry, config, n_steps: int, chunk: int, stepper: Stepper, *, on_
     if n_steps > 0:
         prog(0, sim_time(carry))
     done = regrows = 0
+    total_rebuilds = 0 if _rebuilds(carry) is not None else None
     t_start = _time.perf_counter()
     t_compute = 0.0
     while done < n_steps:
         k = min(chunk, n_steps - done)
+        before = _rebuilds(carry)  # a regrowth re-allocates the list and restarts its count
         t0 = _time.perf_counter()
         new = stepper.advance(carry, config, jnp.asarray(k, jnp.int32))
         bits = stepper.status(new)
@@ -133,7 +136,16 @@ def run_chunks(carry, config, n_steps: int, chunk: int, stepper: Stepper, *, on_
             raise SimulationError(f"state became non-finite near step {int(np.max(np.asarray(carry.step)))} "
                                   f"(t = {sim_time(carry):.4g} s): {Status.describe(bits)}")
         lost = _lost(carry)
-        prog(done, sim_time(carry), f"lost {lost}" if lost else "")
+        # Rebuilds per chunk and regrowths say why a run slows down (fast grains or walls, a list
+        # outgrowing its capacity).
+        extra = []
+        if before is not None:
+            d = _rebuilds(carry) - before
+            total_rebuilds += d
+            extra.append(f"{d} rebuilds")
+        extra += [f"regrown {regrows}x"] if regrows else []
+        extra += [f"lost {lost}"] if lost else []
+        prog(done, sim_time(carry), "  ".join(extra))
         if stop_when is not None and stop_when(carry):
             prog.total = done
             prog(done, sim_time(carry))
@@ -141,9 +153,21 @@ def run_chunks(carry, config, n_steps: int, chunk: int, stepper: Stepper, *, on_
     wall = _time.perf_counter() - t_start
     bits = stepper.status(carry)
     info = {"wall_time_s": wall, "compute_time_s": t_compute, "steps": done, "regrows": regrows,
+            "neighbour_rebuilds": total_rebuilds,
             "particle_steps_per_s": done * stepper.n_particles / wall if wall > 0 else float("nan"),
             "status": Status.describe(bits), "lost_particles": _lost(carry)}
     return carry, config, info
+
+
+def _rebuilds(carry):
+    """Neighbour-list rebuilds so far (the most of a batch's members), or None for a carry
+    without a list of its own."""
+    pairs = getattr(carry, "pairs", None)
+    if pairs is None and getattr(carry, "dem", None) is not None:
+        pairs = carry.dem.pairs
+    if pairs is None:
+        return None
+    return int(np.max(np.asarray(pairs.rebuilds)))
 
 
 def _lost(carry) -> int:

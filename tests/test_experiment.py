@@ -96,6 +96,21 @@ def test_progress_is_one_line_per_update_in_a_file():
     assert len(lines) == 3 and "\r" not in buf.getvalue() and lines[-1].startswith("[x] step 10/10")
 
 
+def test_progress_reports_rebuilds_per_chunk_and_the_run_counts_them(capsys):
+    """Each progress line names the chunk's neighbour-list rebuilds (why a run slows down); the
+    info's total is their sum, across the regrowths of a compacting column."""
+    from jaxdem import simulate
+    from jaxdem.scenarios import column
+
+    state, config, p, _ = column.build("small", n_particles=120, drop_velocity=1.0)
+    s, _, info = simulate.run(state, p, config, 6000, chunk=2000, progress=True, label="col")
+    lines = [l for l in capsys.readouterr().err.splitlines() if l.startswith("[col] step") and "/6000" in l][1:]
+    per_chunk = [int(l.split(" rebuilds")[0].rsplit(" ", 1)[1]) for l in lines]
+    assert len(per_chunk) == 3 and sum(per_chunk) == info["neighbour_rebuilds"] > 0
+    # A regrowth re-allocates the list (its own count restarts); the last chunk ran on the last list.
+    assert per_chunk[-1] <= int(s.pairs.rebuilds)
+
+
 def test_carry_history_by_key_through_a_padding():
     from jaxdem.state import make_state
     from jaxdem.transfer import carry_history, pad_index
