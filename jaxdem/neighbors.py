@@ -17,7 +17,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["PairList", "NeighborSpec", "TriangleGrid", "allocate", "maybe_rebuild", "rebuild", "remap_history", "remap_wall_history",
+__all__ = ["PairList", "NeighborSpec", "TriangleGrid", "allocate", "maybe_rebuild", "rebuild", "rebuild_pairs",
+           "rebuild_walls", "needs_wall_rebuild", "remap_history", "remap_wall_history",
            "remap_by_key", "pair_key", "wall_key", "brute_force_pairs"]
 
 
@@ -102,6 +103,8 @@ class PairList:
         (wall_capacity,) int32: walls are contacted only by grains within reach at the build.
       wall_count: Number of valid wall entries.
       wall_reference: `Walls` at the last build (a moving wall triggers a rebuild too).
+      wall_reference_position: Positions at the last build of the wall entries [m], (N, 3)
+        (with a wall skin wider than the grains' skin the wall entries are rebuilt on their own).
     """
 
     i: jax.Array
@@ -115,6 +118,7 @@ class PairList:
     wall_w: jax.Array
     wall_count: jax.Array
     wall_reference: Any
+    wall_reference_position: jax.Array
 
 
 def _fns_key(spec: NeighborSpec) -> NeighborSpec:
@@ -519,22 +523,35 @@ def allocate(position, radius, active, spec: NeighborSpec, walls=None, capacity_
     overflow = jnp.asarray(bool(cand.did_buffer_overflow) or int(count) > cap or int(wc) > wcap or bool(gover))
     pl = PairList(i=i, j=j, count=count.astype(jnp.int32), reference_position=position, overflow=overflow,
                   rebuilds=jnp.zeros((), jnp.int32), candidates=cand, wall_p=wp, wall_w=ww, wall_count=wc,
-                  wall_reference=walls)
+                  wall_reference=walls, wall_reference_position=position)
     return pl, spec
 
 
 def rebuild(pairs: PairList, position, radius, active, walls, spec: NeighborSpec) -> PairList:
-    """Rebuild the list now (traceable)."""
+    """Rebuild the pair and wall entries now (traceable)."""
+    return rebuild_walls(rebuild_pairs(pairs, position, radius, active, spec), position, radius, active, walls, spec,
+                         count=False)
+
+
+def rebuild_pairs(pairs: PairList, position, radius, active, spec: NeighborSpec) -> PairList:
+    """Rebuild the grain pairs now, the wall entries kept (traceable)."""
     shifted = _shifted(position, active, spec)
     forced = pairs.candidates.set(reference_position=jnp.full_like(shifted, jnp.inf))
     cand = forced.update(shifted)
     i, j, count = _compact(cand, position, radius, active, spec, spec.pair_capacity)
+    overflow = pairs.overflow | jnp.asarray(cand.did_buffer_overflow, bool) | (count > spec.pair_capacity)
+    return dataclasses.replace(pairs, i=i, j=j, count=count.astype(jnp.int32), reference_position=position,
+                               overflow=overflow, rebuilds=pairs.rebuilds + 1, candidates=cand)
+
+
+def rebuild_walls(pairs: PairList, position, radius, active, walls, spec: NeighborSpec, count: bool = True) -> PairList:
+    """Rebuild the (particle, wall) entries now, the pairs kept (traceable; `count`: add one to
+    `rebuilds`)."""
     wp, ww, wc, gover = _compact_walls(position, radius, active, walls, spec, spec.wall_capacity)
-    overflow = (pairs.overflow | jnp.asarray(cand.did_buffer_overflow, bool) | (count > spec.pair_capacity)
-                | (wc > spec.wall_capacity) | gover)
-    return PairList(i=i, j=j, count=count.astype(jnp.int32), reference_position=position, overflow=overflow,
-                    rebuilds=pairs.rebuilds + 1, candidates=cand, wall_p=wp, wall_w=ww, wall_count=wc,
-                    wall_reference=walls)
+    overflow = pairs.overflow | (wc > spec.wall_capacity) | gover
+    return dataclasses.replace(pairs, wall_p=wp, wall_w=ww, wall_count=wc, wall_reference=walls,
+                               wall_reference_position=position, overflow=overflow,
+                               rebuilds=pairs.rebuilds + 1 if count else pairs.rebuilds)
 
 
 @jax.jit
@@ -584,6 +601,18 @@ def needs_rebuild(pairs: PairList, position, spec: NeighborSpec, walls=None):
     return need
 
 
+def needs_wall_rebuild(pairs: PairList, position, spec: NeighborSpec, walls):
+    """True when the wall entries may miss a contact: the largest grain displacement since their
+    build plus the largest wall displacement exceeds the wall skin (an entry left out was at
+    least that far from contact)."""
+    from .walls import wall_displacement2
+
+    d = position - pairs.wall_reference_position
+    g = jnp.sqrt(jnp.max(jnp.sum(d * d, axis=-1)))
+    w = jnp.sqrt(wall_displacement2(walls, pairs.wall_reference))
+    return g + w > spec.wall_skin
+
+
 def grown(spec: NeighborSpec, factor: float = 1.6) -> NeighborSpec:
     """`spec` with every capacity enlarged by `factor` (after an overflow)."""
     return dataclasses.replace(spec, pair_capacity=int(spec.pair_capacity * factor) + 64,
@@ -599,13 +628,35 @@ def maybe_rebuild(pairs: PairList, history: dict, wall_history: dict, position, 
                   spec: NeighborSpec, force=None):
     """Rebuild when needed (or when `force` is True) and remap both histories; traceable.
 
-    Returns (pairs, pair history, wall history).
+    With a wall skin wider than the grains' skin the pairs and the wall entries are rebuilt on
+    their own schedules (`needs_rebuild` without walls, `needs_wall_rebuild`): a grain rattling
+    in the specimen then does not redo the triangle search, the dearer half of a rebuild next to
+    an FEM surface. Returns (pairs, pair history, wall history).
     """
+    N = position.shape[0]
+    W = sum(walls.counts)
+    if spec.wall_skin > spec.skin and W:
+        need_p = needs_rebuild(pairs, position, spec)
+        need_w = needs_wall_rebuild(pairs, position, spec, walls)
+        if force is not None:
+            need_p, need_w = need_p | force, need_w | force
+
+        def do_pairs(args):
+            p, h = args
+            new = rebuild_pairs(p, position, radius, active, spec)
+            return new, remap_history(p, new, h, N)
+
+        def do_walls(args):
+            p, wh = args
+            new = rebuild_walls(p, position, radius, active, walls, spec, count=False)
+            return new, remap_wall_history(p, new, wh, N, W)
+
+        pairs, history = jax.lax.cond(need_p, do_pairs, lambda a: a, (pairs, history))
+        pairs, wall_history = jax.lax.cond(need_w, do_walls, lambda a: a, (pairs, wall_history))
+        return pairs, history, wall_history
     need = needs_rebuild(pairs, position, spec, walls)
     if force is not None:
         need = need | force
-    N = position.shape[0]
-    W = sum(walls.counts)
 
     def do(args):
         p, h, wh = args

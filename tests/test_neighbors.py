@@ -217,8 +217,9 @@ def _piston_bed(wall_skin=None, n=200):
 
 def test_wall_skin_rebuilds_less_and_misses_no_wall_contact():
     """A wider wall skin: entries reach wall_skin from each wall, a wall moving less than
-    wall_skin/2 does not force a rebuild, and a piston pushed into a bed moves the grains as with
-    the grain skin (a missed wall contact would change their paths)."""
+    wall_skin/2 does not force a rebuild, the pairs and the wall entries are rebuilt on their own
+    schedules, and a piston pushed into a bed moves the grains as with the grain skin (a missed
+    wall contact would change their paths)."""
     state, config, p = _piston_bed()
     skin = config.neighbors.skin
     wide, wcfg, _ = _piston_bed(wall_skin=4 * skin)
@@ -233,6 +234,9 @@ def test_wall_skin_rebuilds_less_and_misses_no_wall_contact():
     b, _, _ = simulate.run(wide, p, wcfg, n, chunk=n // 4, progress=False)
     assert float(jnp.max(a.position[:, 2])) < float(jnp.max(state.position[:, 2])) - 2e-4  # the piston pushed the bed
     assert int(b.pairs.rebuilds) <= int(a.pairs.rebuilds)
+    # The pairs and the wall entries were rebuilt on their own schedules.
+    assert not np.array_equal(np.asarray(b.pairs.reference_position), np.asarray(b.pairs.wall_reference_position))
+    np.testing.assert_array_equal(np.asarray(a.pairs.reference_position), np.asarray(a.pairs.wall_reference_position))
     np.testing.assert_allclose(np.asarray(b.position), np.asarray(a.position), rtol=0, atol=1e-9)
     np.testing.assert_allclose(np.asarray(b.velocity), np.asarray(a.velocity), rtol=0, atol=1e-5)
     with pytest.raises(ValueError, match="wall_skin"):
