@@ -28,7 +28,7 @@ from .simulate import grow_capacity, integrate_particles
 from .state import Config, State
 
 __all__ = ["FEMCoupling", "CoupledState", "make_coupling", "coupled_step", "coupled_advance", "coupled_rollout", "node_forces",
-           "surface_triangles", "place_triangles", "grow_coupled", "total_momentum"]
+           "surface_triangles", "place_triangles", "face_inverse_mass", "grow_coupled", "total_momentum"]
 
 
 @jax.tree_util.register_dataclass
@@ -96,11 +96,24 @@ def surface_triangles(quads) -> np.ndarray:
     return np.stack([q[:, [0, 1, 2]], q[:, [0, 2, 3]]], axis=1).reshape(-1, 3).astype(np.int32)
 
 
-def place_triangles(walls, coupling: FEMCoupling, fem_state):
-    """`walls` with the triangle corners at the current FEM node positions and velocities."""
+def face_inverse_mass(coupling: FEMCoupling, mass=None):
+    """Inverse lumped mass [1/kg] of each contact triangle's corners, (T, 3); 0 where a node has a
+    fixed degree of freedom (held: rigid for the contact). `mass`: the nodal masses if known."""
+    from .fem import nodal_mass
+
+    m = nodal_mass(coupling.model, coupling.material) if mass is None else mass
+    free = ~jnp.any(coupling.model.fixed, axis=-1)
+    inv = jnp.where(free, 1.0 / m, 0.0)
+    return inv[coupling.tri_nodes]
+
+
+def place_triangles(walls, coupling: FEMCoupling, fem_state, mass=None):
+    """`walls` with the triangle corners at the current FEM node positions and velocities, and
+    the corners' inverse masses (`face_inverse_mass`)."""
     x = coupling.model.X + fem_state.displacement
     return dataclasses.replace(walls, tri_vertices=x[coupling.tri_nodes],
-                               tri_velocity=fem_state.velocity[coupling.tri_nodes])
+                               tri_velocity=fem_state.velocity[coupling.tri_nodes],
+                               tri_inverse_mass=face_inverse_mass(coupling, mass).astype(walls.tri_vertices.dtype))
 
 
 def node_forces(fr, pairs: _nb.PairList, walls, coupling: FEMCoupling, n_nodes: int):
@@ -145,10 +158,10 @@ def coupled_step(cs: CoupledState, params: Params, coupling: FEMCoupling, config
     ext = coupling.load_pattern * load_amplitude(coupling, cs.dem.time)
     if not dem_active:
         fem = fem_step(coupling.model, coupling.material, fem, ext, dt, mass=mass)
-        dem = cs.dem.replace(walls=place_triangles(cs.dem.walls, coupling, fem), time=cs.dem.time + dt,
+        dem = cs.dem.replace(walls=place_triangles(cs.dem.walls, coupling, fem, mass), time=cs.dem.time + dt,
                              step=cs.dem.step + 1)
         return CoupledState(dem=dem, fem=fem)
-    dem = cs.dem.replace(walls=place_triangles(cs.dem.walls, coupling, fem))
+    dem = cs.dem.replace(walls=place_triangles(cs.dem.walls, coupling, fem, mass))
     spec = config.neighbors
     pairs, hist, whist = _nb.maybe_rebuild(dem.pairs, dem.pair_history, dem.wall_history, dem.position,
                                            dem.radius, dem.active, dem.walls, spec)
@@ -158,7 +171,7 @@ def coupled_step(cs: CoupledState, params: Params, coupling: FEMCoupling, config
     walls_t = dem.walls
     dem = integrate_particles(dem, fr, params, config)
     fem = fem_step(coupling.model, coupling.material, fem, ext + f_nodes, dt, mass=mass)
-    dem = dem.replace(walls=place_triangles(walls_t, coupling, fem))
+    dem = dem.replace(walls=place_triangles(walls_t, coupling, fem, mass))
     return CoupledState(dem=dem, fem=fem)
 
 

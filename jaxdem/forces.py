@@ -167,6 +167,16 @@ def _wall_laws(config, x, v, w, r, m, active, wall_p, wall_w, history, walls, pa
     rw = rw_p.astype(Q)
     laws = config.laws
     wmix = mix_particle_wall(rw, c[:, 10].astype(Q), pq, laws)
+    if T:
+        # An FEM face is not rigid: its dashpots act on the reduced mass of the grain and the face
+        # at the contact point, 1 / m_face = sum_k w_k^2 / m_k over the corners (eq. 8's m*). With
+        # the grain's mass alone, a large grain's dashpot on a light node of a soft sleeve is
+        # c dt / m_node ~ 9, far past the explicit limit of 2 (docs/physics.md §7).
+        k = jnp.clip(wall_w - P - C, 0, T - 1)
+        inv = jnp.sum(wts * wts * walls.tri_inverse_mass[k], axis=-1)
+        inv = jnp.where(wall_w >= P + C, inv, 0.0).astype(Q)
+        mg = wmix.meff
+        wmix = dataclasses.replace(wmix, meff=jnp.where(inv > 0, mg / (1.0 + mg * inv), mg))
     cap = laws.entry("capillary")
     wcap = wintact = None
     if cap.force is not None and laws.entry("capillary_wall").bridges:

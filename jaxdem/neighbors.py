@@ -300,6 +300,7 @@ def _wall_rows(position, radius, active, walls, spec: NeighborSpec):
     if P + C + dense_T:
         sub = walls if dense_T == T else dataclasses.replace(walls, tri_vertices=walls.tri_vertices[:0],
                                                              tri_velocity=walls.tri_velocity[:0],
+                                                             tri_inverse_mass=walls.tri_inverse_mass[:0],
                                                              tri_surface=walls.tri_surface[:0])
         geom, valid, _ = wall_geometry(position, zeros, zeros, radius, sub)
         near = valid & (geom.overlap > -reach) & active[:, None]

@@ -37,6 +37,9 @@ class Walls:
       tri_velocity: Corner velocities [m/s], (T, 3, 3).
       tri_surface: Surface id of each triangle, (T,) int32. A grain keeps one contact per
         surface (its deepest triangle); the triangles of one surface are contiguous.
+      tri_inverse_mass: Inverse mass of each corner [1/kg], (T, 3); 0 = rigid. An FEM face's
+        corners carry their nodes' lumped masses, so a contact's dashpot uses the reduced mass of
+        grain and face (docs/physics.md §7).
     """
 
     plane_point: jax.Array
@@ -51,6 +54,7 @@ class Walls:
     tri_vertices: jax.Array
     tri_velocity: jax.Array
     tri_surface: jax.Array
+    tri_inverse_mass: jax.Array
 
     @property
     def counts(self) -> tuple[int, int, int]:
@@ -68,7 +72,7 @@ def _arr(x, shape, dtype, name):
 
 
 def make_walls(planes=(), cylinders=(), triangles=None, triangle_velocity=None, triangle_surface=None,
-               dtype=None) -> Walls:
+               triangle_inverse_mass=None, dtype=None) -> Walls:
     """Build `Walls` from plain descriptions (validated eagerly).
 
     Args:
@@ -79,6 +83,8 @@ def make_walls(planes=(), cylinders=(), triangles=None, triangle_velocity=None, 
       triangle_velocity: Optional corner velocities [m/s], (T, 3, 3).
       triangle_surface: Optional surface id of each triangle (T,) int (default: all one surface);
         ids must be non-decreasing (each surface a contiguous block).
+      triangle_inverse_mass: Optional inverse corner masses [1/kg], (T, 3), >= 0 (default 0:
+        rigid triangles).
       dtype: Floating dtype, or None (default) to keep float64 numpy arrays until `make_state`.
     """
     pp, pn, pv = [], [], []
@@ -104,6 +110,8 @@ def make_walls(planes=(), cylinders=(), triangles=None, triangle_velocity=None, 
         raise ValueError(f"triangles must have shape (T, 3, 3) [m], got {tv.shape}")
     T = tv.shape[0]
     ts = np.zeros(T, np.int32) if triangle_surface is None else np.asarray(triangle_surface).astype(np.int32)
+    if triangle_inverse_mass is not None and np.any(np.asarray(triangle_inverse_mass, float) < 0):
+        raise ValueError("Wall field 'triangle inverse mass' [1/kg] must be >= 0 (0 = rigid)")
     if ts.shape != (T,) or (T > 1 and np.any(np.diff(ts) < 0)):
         raise ValueError(f"triangle_surface must be a non-decreasing (T,) = ({T},) integer array, got shape {ts.shape}")
     return Walls(
@@ -119,6 +127,7 @@ def make_walls(planes=(), cylinders=(), triangles=None, triangle_velocity=None, 
         tri_vertices=_arr(tv, (T, 3, 3), dtype, "triangles"),
         tri_velocity=_arr(triangle_velocity, (T, 3, 3), dtype, "triangle velocity"),
         tri_surface=ts if dtype is None else jnp.asarray(ts),
+        tri_inverse_mass=_arr(triangle_inverse_mass, (T, 3), dtype, "triangle inverse mass"),
     )
 
 

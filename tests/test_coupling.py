@@ -1,5 +1,7 @@
 """DEM-FEM coupling: triangle search, surfaces, sphere on an FEM plate, momentum balance."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -193,3 +195,41 @@ def test_coupled_forward_derivatives_match_central_differences():
             fd = (f(*xp) - f(*xm)) / (2 * h)
             assert abs(float(d)) > 0, k
             assert float(d) == pytest.approx(float(fd), rel=1e-4), k
+
+
+def test_dashpot_on_a_light_soft_face_uses_the_reduced_mass_and_stays_stable():
+    """A large grain dropped gently on a thin polyolefin membrane whose nodes are ~100x lighter
+    than the grain, at a time step set by something stiffer (as a steel bar sets the SHPB's): with
+    the grain's mass alone the wall dashpot is c dt / m_node > 2, explicitly unstable (the nodes
+    reach km/s and throw the grain out of the domain); with the reduced mass of grain and face the
+    membrane rings at a fraction of a m/s and keeps the grain. The inverse masses the coupling
+    hands to the walls are the lumped nodal masses' (0 at held nodes)."""
+    from jaxdem import fem, simulate
+    from jaxdem.coupling import CoupledState, coupled_advance, face_inverse_mass, make_coupling
+    from jaxdem.params import make_params
+
+    with jax.enable_x64(True):
+        mesh = fem.box_mesh((2e-3, 2e-3, 0.1e-3), (8, 8, 1), origin=(-1e-3, -1e-3, -0.1e-3))
+        model = fem.make_model(mesh, fixed_nodes={"zmin": "xyz"}, dtype=jnp.float64)
+        mat = fem.named_material("polyolefin", dtype=jnp.float64)
+        coupling, tri = make_coupling(model, mat, mesh.face_sets["zmax"], dtype=jnp.float64)
+        R = 4e-4
+        walls = make_walls(triangles=mesh.nodes[tri])
+        st, cfg = make_state([[0.0, 0.0, R * 0.999]], [R], walls=walls, box_lo=(-2e-3, -2e-3, -1e-3),
+                             box_hi=(2e-3, 2e-3, 2e-3), dtype="float64")
+        p = simulate.resolve_params(make_params(jnp.float64, gravity=(0, 0, -9.81)), st.radius).replace(dt=7e-8)
+        m_node = np.asarray(fem.nodal_mass(model, mat))
+        m_grain = 4 / 3 * np.pi * R**3 * float(p.density)
+        top = np.unique(tri)
+        assert m_grain > 100 * m_node[top].max()
+        np.testing.assert_allclose(np.asarray(face_inverse_mass(coupling)), 1.0 / m_node[tri], rtol=1e-12)
+        kn = float(p.bulk_modulus()) * R * float(p.NORMK)
+        assert 2 * float(p.NDAMP) * np.sqrt(m_grain * kn) * float(p.dt) / m_node[top].min() > 2
+        cs = CoupledState(dem=st, fem=fem.make_fem_state(model))
+        out = coupled_advance(cs, p, coupling, cfg, int(5e-4 / float(p.dt)))
+        v_nodes = float(np.max(np.abs(np.asarray(out.fem.velocity))))
+        assert bool(out.dem.active[0]) and np.all(np.isfinite(np.asarray(out.dem.position)))
+        assert v_nodes < 2.0, v_nodes
+        assert float(out.dem.position[0, 2]) < 1.2 * R  # still on the membrane
+        held = dataclasses.replace(coupling, model=dataclasses.replace(model, fixed=jnp.ones_like(model.fixed)))
+        assert not np.any(np.asarray(face_inverse_mass(held)))
