@@ -101,8 +101,8 @@ def run_chunks(carry, config, n_steps: int, chunk: int, stepper: Stepper, *, on_
 
     Returns:
       (carry, config, info) with wall_time_s, compute_time_s, steps, regrows, neighbour_rebuilds
-      (None for a carry without a list), particle_steps_per_s, status (described bits) and
-      lost_particles.
+      and wall_entry_rebuilds (None for a carry without a list), particle_steps_per_s, status
+      (described bits) and lost_particles.
     """
     if n_steps < 0 or chunk < 1:
         raise ValueError(f"'n_steps' = {n_steps} must be >= 0 and 'chunk' = {chunk} >= 1")
@@ -112,7 +112,7 @@ def run_chunks(carry, config, n_steps: int, chunk: int, stepper: Stepper, *, on_
     if n_steps > 0:
         prog(0, sim_time(carry))
     done = regrows = 0
-    total_rebuilds = 0 if _rebuilds(carry) is not None else None
+    total_rebuilds = total_wall = 0 if _rebuilds(carry) is not None else None
     t_start = _time.perf_counter()
     t_compute = 0.0
     while done < n_steps:
@@ -140,9 +140,11 @@ def run_chunks(carry, config, n_steps: int, chunk: int, stepper: Stepper, *, on_
         # outgrowing its capacity).
         extra = []
         if before is not None:
-            d = _rebuilds(carry) - before
+            after = _rebuilds(carry)
+            d, dw = after[0] - before[0], after[1] - before[1]
             total_rebuilds += d
-            extra.append(f"{d} rebuilds")
+            total_wall += dw
+            extra.append(f"{d} rebuilds" + (f" ({dw} of the wall entries)" if dw != d else ""))
         extra += [f"regrown {regrows}x"] if regrows else []
         extra += [f"lost {lost}"] if lost else []
         prog(done, sim_time(carry), "  ".join(extra))
@@ -153,21 +155,21 @@ def run_chunks(carry, config, n_steps: int, chunk: int, stepper: Stepper, *, on_
     wall = _time.perf_counter() - t_start
     bits = stepper.status(carry)
     info = {"wall_time_s": wall, "compute_time_s": t_compute, "steps": done, "regrows": regrows,
-            "neighbour_rebuilds": total_rebuilds,
+            "neighbour_rebuilds": total_rebuilds, "wall_entry_rebuilds": total_wall,
             "particle_steps_per_s": done * stepper.n_particles / wall if wall > 0 else float("nan"),
             "status": Status.describe(bits), "lost_particles": _lost(carry)}
     return carry, config, info
 
 
 def _rebuilds(carry):
-    """Neighbour-list rebuilds so far (the most of a batch's members), or None for a carry
+    """(Pair, wall-entry) rebuilds so far (the most of a batch's members), or None for a carry
     without a list of its own."""
     pairs = getattr(carry, "pairs", None)
     if pairs is None and getattr(carry, "dem", None) is not None:
         pairs = carry.dem.pairs
     if pairs is None:
         return None
-    return int(np.max(np.asarray(pairs.rebuilds)))
+    return int(np.max(np.asarray(pairs.rebuilds))), int(np.max(np.asarray(pairs.wall_rebuilds)))
 
 
 def _lost(carry) -> int:

@@ -97,7 +97,9 @@ class PairList:
       count: Number of valid pairs (may exceed capacity: then `overflow` is set).
       reference_position: Positions at the last build [m], (N, 3).
       overflow: True if the pair list or jax-md's candidate/cell buffers overflowed.
-      rebuilds: Number of rebuilds since allocation.
+      rebuilds: Number of rebuilds of the pairs since allocation.
+      wall_rebuilds: Number of rebuilds of the wall entries since allocation (equal to `rebuilds`
+        unless a wider wall skin gives them their own schedule).
       candidates: jax-md NeighborList (OrderedSparse) used to rebuild.
       wall_p, wall_w: (particle, global wall index) candidates, sorted, padded with (N, 0),
         (wall_capacity,) int32: walls are contacted only by grains within reach at the build.
@@ -113,6 +115,7 @@ class PairList:
     reference_position: jax.Array
     overflow: jax.Array
     rebuilds: jax.Array
+    wall_rebuilds: jax.Array
     candidates: Any
     wall_p: jax.Array
     wall_w: jax.Array
@@ -523,15 +526,14 @@ def allocate(position, radius, active, spec: NeighborSpec, walls=None, capacity_
     wp, ww, wc, gover = _compact_walls(position, radius, active, walls, spec, wcap)
     overflow = jnp.asarray(bool(cand.did_buffer_overflow) or int(count) > cap or int(wc) > wcap or bool(gover))
     pl = PairList(i=i, j=j, count=count.astype(jnp.int32), reference_position=position, overflow=overflow,
-                  rebuilds=jnp.zeros((), jnp.int32), candidates=cand, wall_p=wp, wall_w=ww, wall_count=wc,
-                  wall_reference=walls, wall_reference_position=position)
+                  rebuilds=jnp.zeros((), jnp.int32), wall_rebuilds=jnp.zeros((), jnp.int32), candidates=cand,
+                  wall_p=wp, wall_w=ww, wall_count=wc, wall_reference=walls, wall_reference_position=position)
     return pl, spec
 
 
 def rebuild(pairs: PairList, position, radius, active, walls, spec: NeighborSpec) -> PairList:
     """Rebuild the pair and wall entries now (traceable)."""
-    return rebuild_walls(rebuild_pairs(pairs, position, radius, active, spec), position, radius, active, walls, spec,
-                         count=False)
+    return rebuild_walls(rebuild_pairs(pairs, position, radius, active, spec), position, radius, active, walls, spec)
 
 
 def rebuild_pairs(pairs: PairList, position, radius, active, spec: NeighborSpec) -> PairList:
@@ -545,14 +547,13 @@ def rebuild_pairs(pairs: PairList, position, radius, active, spec: NeighborSpec)
                                overflow=overflow, rebuilds=pairs.rebuilds + 1, candidates=cand)
 
 
-def rebuild_walls(pairs: PairList, position, radius, active, walls, spec: NeighborSpec, count: bool = True) -> PairList:
-    """Rebuild the (particle, wall) entries now, the pairs kept (traceable; `count`: add one to
-    `rebuilds`)."""
+def rebuild_walls(pairs: PairList, position, radius, active, walls, spec: NeighborSpec) -> PairList:
+    """Rebuild the (particle, wall) entries now, the pairs kept (traceable)."""
     wp, ww, wc, gover = _compact_walls(position, radius, active, walls, spec, spec.wall_capacity)
     overflow = pairs.overflow | (wc > spec.wall_capacity) | gover
     return dataclasses.replace(pairs, wall_p=wp, wall_w=ww, wall_count=wc, wall_reference=walls,
                                wall_reference_position=position, overflow=overflow,
-                               rebuilds=pairs.rebuilds + 1 if count else pairs.rebuilds)
+                               wall_rebuilds=pairs.wall_rebuilds + 1)
 
 
 @jax.jit
@@ -649,7 +650,7 @@ def maybe_rebuild(pairs: PairList, history: dict, wall_history: dict, position, 
 
         def do_walls(args):
             p, wh = args
-            new = rebuild_walls(p, position, radius, active, walls, spec, count=False)
+            new = rebuild_walls(p, position, radius, active, walls, spec)
             return new, remap_wall_history(p, new, wh, N, W)
 
         pairs, history = jax.lax.cond(need_p, do_pairs, lambda a: a, (pairs, history))

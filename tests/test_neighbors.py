@@ -235,6 +235,8 @@ def test_wall_skin_rebuilds_less_and_misses_no_wall_contact():
     assert float(jnp.max(a.position[:, 2])) < float(jnp.max(state.position[:, 2])) - 2e-4  # the piston pushed the bed
     assert int(b.pairs.rebuilds) <= int(a.pairs.rebuilds)
     # The pairs and the wall entries were rebuilt on their own schedules.
+    assert int(a.pairs.wall_rebuilds) == int(a.pairs.rebuilds)
+    assert 0 < int(b.pairs.wall_rebuilds) < int(b.pairs.rebuilds)
     assert not np.array_equal(np.asarray(b.pairs.reference_position), np.asarray(b.pairs.wall_reference_position))
     np.testing.assert_array_equal(np.asarray(a.pairs.reference_position), np.asarray(a.pairs.wall_reference_position))
     np.testing.assert_allclose(np.asarray(b.position), np.asarray(a.position), rtol=0, atol=1e-9)
