@@ -18,6 +18,7 @@ the rest:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -223,6 +224,25 @@ def cached(prefix: str, key: dict, compute: Callable, enabled: bool = True):
         np.savez(tmp, info=json.dumps(info), **arrays)
         os.replace(tmp, path)
     return arrays, info
+
+
+@functools.lru_cache(maxsize=1)
+def source_commit() -> str | None:
+    """The git commit of the jaxdem sources that run (with "+changes" when the checkout has
+    uncommitted changes to tracked files), or None outside a git checkout: a result names the
+    code that made it."""
+    import subprocess
+
+    here = os.path.dirname(os.path.abspath(__file__))
+    try:
+        run = lambda *a: subprocess.run(["git", "-C", here, *a], capture_output=True, text=True, timeout=5)
+        head = run("rev-parse", "HEAD")
+        if head.returncode != 0:
+            return None
+        dirty = run("status", "--porcelain", "--untracked-files=no").stdout.strip()
+        return head.stdout.strip() + ("+changes" if dirty else "")
+    except (OSError, subprocess.SubprocessError):
+        return None
 
 
 #: The files of a run in its output folder: a folder holding one is an earlier run.
@@ -431,11 +451,11 @@ class Run:
         write_summary(self.path("table.json"), {"rows": rows, **extra})
 
     def header(self) -> dict:
-        """The fields every summary starts with."""
+        """The fields every summary starts with (`source_commit`: `source_commit()`)."""
         from . import __version__
 
         return {"scenario": self.name, "scale": self.scale, "seed": self.seed, "jaxdem_version": __version__,
-                "dtype": self.dtype}
+                "source_commit": source_commit(), "dtype": self.dtype}
 
     # ------------------------------------------------------------------ resume
     def identity(self, params=None, **extra) -> dict:

@@ -2,6 +2,7 @@
 progress lines, and carrying contact history into a new state by key."""
 
 import io
+import os
 
 import jax.numpy as jnp
 import numpy as np
@@ -134,3 +135,18 @@ def test_carry_history_by_key_through_a_padding():
     np.testing.assert_array_equal(got[real], (ni * 1000.0 + nj)[real])
     with pytest.raises(ValueError, match="n_pad"):
         pad_index(5, 4)
+
+
+def test_summaries_name_the_source_commit():
+    """A summary's header names the git commit of the code that ran (this checkout's HEAD)."""
+    import re
+    import subprocess
+
+    head = subprocess.run(["git", "-C", os.path.dirname(ex.__file__), "rev-parse", "HEAD"], capture_output=True,
+                          text=True)
+    got = ex.source_commit()
+    if head.returncode != 0:  # an installed copy outside a checkout
+        assert got is None
+        return
+    assert re.fullmatch(r"[0-9a-f]{40}(\+changes)?", got) and got.startswith(head.stdout.strip())
+    assert ex.Run("slump", {}, None).header()["source_commit"] == got
