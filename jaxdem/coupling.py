@@ -107,13 +107,14 @@ def face_inverse_mass(coupling: FEMCoupling, mass=None):
     return inv[coupling.tri_nodes]
 
 
-def place_triangles(walls, coupling: FEMCoupling, fem_state, mass=None):
+def place_triangles(walls, coupling: FEMCoupling, fem_state, inverse_mass=None):
     """`walls` with the triangle corners at the current FEM node positions and velocities, and
-    the corners' inverse masses (`face_inverse_mass`)."""
+    the corners' inverse masses (`inverse_mass`, default `face_inverse_mass(coupling)`)."""
     x = coupling.model.X + fem_state.displacement
+    inv = face_inverse_mass(coupling) if inverse_mass is None else inverse_mass
     return dataclasses.replace(walls, tri_vertices=x[coupling.tri_nodes],
                                tri_velocity=fem_state.velocity[coupling.tri_nodes],
-                               tri_inverse_mass=face_inverse_mass(coupling, mass).astype(walls.tri_vertices.dtype))
+                               tri_inverse_mass=inv.astype(walls.tri_vertices.dtype))
 
 
 def node_forces(fr, pairs: _nb.PairList, walls, coupling: FEMCoupling, n_nodes: int):
@@ -156,12 +157,13 @@ def coupled_step(cs: CoupledState, params: Params, coupling: FEMCoupling, config
     fem = cs.fem
     n_nodes = coupling.model.X.shape[0]
     ext = coupling.load_pattern * load_amplitude(coupling, cs.dem.time)
+    inv = face_inverse_mass(coupling, mass)
     if not dem_active:
         fem = fem_step(coupling.model, coupling.material, fem, ext, dt, mass=mass)
-        dem = cs.dem.replace(walls=place_triangles(cs.dem.walls, coupling, fem, mass), time=cs.dem.time + dt,
+        dem = cs.dem.replace(walls=place_triangles(cs.dem.walls, coupling, fem, inv), time=cs.dem.time + dt,
                              step=cs.dem.step + 1)
         return CoupledState(dem=dem, fem=fem)
-    dem = cs.dem.replace(walls=place_triangles(cs.dem.walls, coupling, fem, mass))
+    dem = cs.dem.replace(walls=place_triangles(cs.dem.walls, coupling, fem, inv))
     spec = config.neighbors
     pairs, hist, whist = _nb.maybe_rebuild(dem.pairs, dem.pair_history, dem.wall_history, dem.position,
                                            dem.radius, dem.active, dem.walls, spec)
@@ -171,7 +173,7 @@ def coupled_step(cs: CoupledState, params: Params, coupling: FEMCoupling, config
     walls_t = dem.walls
     dem = integrate_particles(dem, fr, params, config)
     fem = fem_step(coupling.model, coupling.material, fem, ext + f_nodes, dt, mass=mass)
-    dem = dem.replace(walls=place_triangles(walls_t, coupling, fem, mass))
+    dem = dem.replace(walls=place_triangles(walls_t, coupling, fem, inv))
     return CoupledState(dem=dem, fem=fem)
 
 

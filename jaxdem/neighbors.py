@@ -591,12 +591,16 @@ def _remap_walls(op, ow, np_, nw, history, N: int, W: int):
     return remap_by_key(wall_key(op, ow, W), wall_key(np_, nw, W), np_ < N, history)
 
 
+def _max_displacement2(position, reference):
+    d = position - reference
+    return jnp.max(jnp.sum(d * d, axis=-1))
+
+
 def needs_rebuild(pairs: PairList, position, spec: NeighborSpec, walls=None):
     """True when some grain moved more than skin/2, or some wall more than wall_skin/2, since the
     last build. A (particle, wall) entry left out was wall_skin or more away: the grain (skin/2 <=
     wall_skin/2) and the wall (wall_skin/2) together close at most that gap."""
-    d = position - pairs.reference_position
-    need = jnp.max(jnp.sum(d * d, axis=-1)) > (0.5 * spec.skin) ** 2
+    need = _max_displacement2(position, pairs.reference_position) > (0.5 * spec.skin) ** 2
     if walls is not None:
         from .walls import wall_displacement2
         need = need | (wall_displacement2(walls, pairs.wall_reference) > (0.5 * (spec.wall_skin or spec.skin)) ** 2)
@@ -609,8 +613,7 @@ def needs_wall_rebuild(pairs: PairList, position, spec: NeighborSpec, walls):
     least that far from contact)."""
     from .walls import wall_displacement2
 
-    d = position - pairs.wall_reference_position
-    g = jnp.sqrt(jnp.max(jnp.sum(d * d, axis=-1)))
+    g = jnp.sqrt(_max_displacement2(position, pairs.wall_reference_position))
     w = jnp.sqrt(wall_displacement2(walls, pairs.wall_reference))
     return g + w > spec.wall_skin
 

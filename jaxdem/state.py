@@ -175,6 +175,10 @@ def _dtype(name: str):
     return (jnp.float32, jnp.float32) if name == "float32" else (jnp.float64, jnp.float32 if name == "mixed" else jnp.float64)
 
 
+#: Default Verlet skin in units of the largest radius (`make_state`).
+SKIN_FACTOR = 0.25
+
+
 def make_state(position, radius, *, velocity=None, angular_velocity=None, walls: Walls | None = None,
                box_lo=None, box_hi=None, skin: float | None = None, interaction_range: float = 0.0,
                rolling: bool | None = None, rotation: bool = True, capillary: bool | None = None,
@@ -256,7 +260,7 @@ def make_state(position, radius, *, velocity=None, angular_velocity=None, walls:
         k = int(np.argmax(outside))
         raise ValueError(f"Field 'position' [m]: particle {k} at {x[k].tolist()} is outside the domain {box_lo}..{box_hi}")
     if skin is None:
-        skin = 0.25 * rmax
+        skin = SKIN_FACTOR * rmax
     if not skin > 0:
         raise ValueError(f"Field 'skin' = {skin} [m] must be > 0")
     if wall_skin is not None and not wall_skin >= skin:

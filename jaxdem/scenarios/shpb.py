@@ -32,7 +32,7 @@ from ..experiment import Field, Run, Trajectories, cached, check_memory, law_fie
 from ..loop import Stepper, run_chunks
 from ..params import MATERIALS
 from ..simulate import grow_capacity, kinetic_energy, resolve_params, run
-from ..state import make_state
+from ..state import SKIN_FACTOR, make_state
 from ..walls import make_walls
 
 FIELDS = {
@@ -199,7 +199,7 @@ def setup(scale: str = "small", seed: int = 0, dtype: str = "float32", progress:
         params = base.replace(VOL=vol)
     walls = make_walls(triangles=mesh.nodes[tri], triangle_surface=surf_id)
     m, ov = 2.0 * R, sv["tube_overlap"]  # room for grains pushing the soft sleeve outwards
-    skin = 0.25 * float(rs.max())  # make_state's default grain skin
+    skin = SKIN_FACTOR * float(rs.max())
     dem, config = make_state(xs, rs, walls=walls, box_lo=(-m, -m, -ov), box_hi=(m, m, L + ov), dtype=dtype,
                              laws=laws_of(sv, capillary="lsdyna" if wet else "none"), params=params if wet else None,
                              wall_overlap_tolerance=0.5, skin=skin, wall_skin=sv["wall_skin_factor"] * skin)
