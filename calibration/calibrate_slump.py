@@ -12,7 +12,7 @@ parameters from the `--starts` given; `--lift-speeds 0.1,0.02` fits H and the an
 speeds of the same columns together), `grid` (baseline: grid search with the real fit's
 simulation budget).
 `--fix frics=1.5` holds other Params values fixed during every lift (here the wall's static limit;
-the columns are prepared at the defaults either way).
+the columns are filled with the same values unless `--prepare defaults`).
 Scale: `jaxdem.scenarios.slump_calibration.CALIBRATION_SCALES` (`--scale`; calibration/README.md says what is scaled).
 """
 
@@ -174,6 +174,23 @@ def parse_fixed(text: str) -> dict:
     return out
 
 
+def parse_bounds(text: str) -> dict:
+    """`--bounds` values {name: (lo, hi)} for fittable coefficients, 0 < lo < hi, checked eagerly."""
+    out = {}
+    for item in text.split(","):
+        k, sep, rng = (t.strip() for t in item.partition("="))
+        if k not in FITTABLE or not sep:
+            raise ValueError(f"--bounds item {item!r} must be NAME=LO:HI with NAME one of {', '.join(FITTABLE)}")
+        try:
+            lo, hi = (float(v) for v in rng.split(":"))
+        except ValueError:
+            raise ValueError(f"--bounds {k}: {rng!r} must be LO:HI, two numbers [-]") from None
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
+            raise ValueError(f"--bounds {k} = {lo}:{hi} [-] needs 0 < LO < HI")
+        out[k] = (lo, hi)
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--stage", default="all", help="study,real,synthetic,grid or all")
@@ -204,7 +221,7 @@ def main(argv=None):
                          "angle of every speed together, e.g. 0.1,0.02 (default: the scale's one speed)")
     ap.add_argument("--fix", default=None,
                     help="other Params values held fixed during every lift, e.g. frics=1.5 (the static wall limit; "
-                         "default: the paper's Table 3). The columns are prepared at the defaults either way")
+                         "default: the paper's Table 3); the columns are prepared with them too unless --prepare defaults")
     ap.add_argument("--fit", default="fricr,fricd",
                     help="the fitted coefficients: fricr,fricd (default) or fricr,fricd,frics (the wall's sliding "
                          "or static coefficient as a third parameter; starts and truths take frics from "
@@ -222,12 +239,22 @@ def main(argv=None):
                     help="angle compared with the experiment's 21.3 deg: base (atan(H / R99), default; "
                          "docs/physics.md §9 says why) or flank (the fit of the radial profile between 0.2 and "
                          "0.8 of the top; the stored reduced-scale fits)")
+    ap.add_argument("--bounds", default=None,
+                    help="box of fitted coefficients, e.g. fricr=0.005:2 (default slump_calibration.CALIBRATION_BOUNDS)")
+    ap.add_argument("--prepare", default="iterate", choices=("iterate", "start", "defaults"),
+                    help="where the columns are filled and settled (slump_calibration.PREPARE_MODES): at every "
+                         "iterate (default: the loss is read on columns packed by grains of the trial coefficients, "
+                         "--fix values included), once at --init, or once at the default coefficients (the stored "
+                         "fits made before this option: the reproducing commands name it)")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="a slump scenario field for the preparation and every lift, e.g. rolling_wall=same "
                          "(repeatable; the stored fits name the paper-text wall reading: rolling_wall=same, "
                          "wall_sliding=static_dynamic)")
     a = ap.parse_args(argv)
     _load(a.precision)
+    global BOUNDS
+    if a.bounds:
+        BOUNDS = {**BOUNDS, **parse_bounds(a.bounds)}
     if a.settle_ms is None:
         a.settle_ms = slump.CALIBRATION_SETTLE_S * 1e3
 
@@ -278,14 +305,26 @@ def main(argv=None):
         if k not in law_slots or not isinstance(v, str):
             raise ValueError(f"--set {k}={v}: expected NAME=VALUE with NAME one of {', '.join(law_slots)} "
                              f"(physical values: --fix)")
+    if a.prepare != "defaults" and speeds:
+        raise ValueError(f"--lift-speeds needs columns prepared once (--prepare defaults), got --prepare {a.prepare}")
+    if a.prepare != "defaults" and "study" in stages:
+        raise ValueError(f"--stage study reads one preparation (--prepare defaults), got --prepare {a.prepare}")
+    if a.prepare == "iterate" and "synthetic" in stages:
+        raise ValueError("--stage synthetic: give --prepare start or defaults (the truth's measurements and every "
+                         "start must share one preparation for the recovery to be a test of the fit alone)")
     os.makedirs(a.out, exist_ok=True)  # after every check: a refused command leaves nothing behind
     base_scale, base = slump.CALIBRATION_SCALES[a.scale]
-    prep = slump.prepare_columns(seeds=seeds, scale=base_scale, progress=False, settle_s=a.settle_ms * 1e-3,
-                                 dtype=a.precision, **{**base, **laws})
-    prep_s = time.perf_counter() - clock
     cache = os.path.join(a.out, "evaluations")  # every member run: a rerun of the command replays them
-    model = slump.SlumpEnsemble(prep, names=names, fixed=fixed, progress=True, cache=cache, angle=a.angle)
-    target, sigma = targets(prep.sv)
+    # The grid's first point is its own start; "start" and "iterate" fits start at --init.
+    model, sv = slump.slump_model(seeds, a.scale, a.precision, names=names, fixed=fixed, prepare=a.prepare,
+                                  start=init_d, cache=cache, angle=a.angle, settle_s=a.settle_ms * 1e-3,
+                                  progress=False, **laws)
+    for m in getattr(model, "model", None), model:
+        if m is not None and hasattr(m, "progress"):
+            m.progress = True
+    prep = model.prepared
+    prep_s = time.perf_counter() - clock
+    target, sigma = targets(sv)
     noise = None
     if a.seed_noise:
         if speeds:
@@ -310,9 +349,13 @@ def main(argv=None):
              **prep.describe(), "preparation_wall_time_s": prep_s, "machine": "2-core CPU (shared)",
              "dtype": a.precision,
              "scaled": scaled + f"measured {a.settle_ms:g} ms after the tube has cleared the pile"
-                       + (f"; lifted with {fixed} (columns prepared at the defaults)" if fixed else "")
+                       + (f"; lifted with {fixed}" if fixed else "")
+                       + {"defaults": "; columns prepared at the default coefficients",
+                          "start": "; columns prepared at the start of the fit",
+                          "iterate": "; columns prepared at every iterate"}[a.prepare]
                        + (f"; laws {laws}" if laws else ""),
-             "fixed_during_lift": fixed, "loss_weights": noise or "experiment only", "angle": a.angle}
+             "fixed_during_lift": fixed, "loss_weights": noise or "experiment only", "angle": a.angle,
+             "prepared_at": a.prepare}
     print(f"[prepare] {prep.describe()['grains_per_seed']} grains, {prep.n_steps} lift steps, {prep_s:.0f} s",
           file=sys.stderr)
     if "study" in stages:

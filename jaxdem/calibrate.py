@@ -204,6 +204,7 @@ def noise_weighted_sigma(model, theta: dict, sigma: dict) -> tuple[dict, dict]:
     Returns (sigma', {"sigma_experiment", "seed_standard_error", "at", "members"}).
     """
     th = np.array([float(theta[k]) for k in model.names])
+    at_centre(model, th)
     y = np.asarray(model.evaluate(th), float)
     if y.ndim != 2 or y.shape[1] != len(sigma):
         raise ValueError(f"model outputs of shape {y.shape} do not match the {len(sigma)} weights {list(sigma)}")
@@ -219,6 +220,92 @@ def weighted_loss(y, target, sigma) -> float:
     """sum_k ((y_k - target_k) / sigma_k)^2."""
     y, t, s = (np.asarray(a, float) for a in (y, target, sigma))
     return float(np.sum(((y - t) / s) ** 2))
+
+
+def at_centre(model, theta) -> None:
+    """Tell `model` the centre of the next evaluations (an iterate, a grid point, the fitted
+    point): a model whose members depend on the parameters (`PreparedAtIterate`) prepares them
+    there; every other model ignores it."""
+    hook = getattr(model, "at_iterate", None)
+    if hook is not None:
+        hook(np.asarray(theta, float))
+
+
+def _note_preparations(model, summary: dict) -> None:
+    if getattr(model, "preparations", None) is not None:
+        summary["preparations"] = list(model.preparations)
+
+
+class PreparedAtIterate:
+    """A calibration model whose members are prepared at each centre (`at_centre`).
+
+    Some members depend on the calibrated parameters before the evaluation starts: a slump
+    column filled with grains of a higher rolling friction packs looser. An `Ensemble` prepared
+    once reads every parameter value on members made at another one. This model prepares new
+    members when the centre moves, with `make(point)` -> `Ensemble` (point: {name: value}), so the
+    loss at every iterate is read on members made at that iterate, while the finite differences
+    around it still share its members (common random numbers). The Jacobian then leaves out how
+    the preparation moves with the parameters; where the target is reached (zero residual) the
+    fixed point is the same.
+
+    Args:
+      make: point -> Ensemble (with `names`, `n_members`, `evaluate`, `simulations`).
+      names: The calibrated parameters. initial: Optional first centre {name: value}.
+    """
+
+    def __init__(self, make: Callable, names, initial: dict | None = None):
+        self.make = make
+        self.names = tuple(names)
+        self.model = None
+        self.point = None
+        self.preparations = []
+        self._done_sims = self._done_hits = 0
+        if initial is not None:
+            self.at_iterate(np.array([float(initial[k]) for k in self.names]))
+
+    def at_iterate(self, theta) -> None:
+        point = {k: float(v) for k, v in zip(self.names, np.asarray(theta, float))}
+        if self.point is not None and all(math.isclose(point[k], self.point[k], rel_tol=1e-12, abs_tol=1e-15)
+                                          for k in self.names):
+            return  # the same centre after the round trip through the box transform
+        if self.model is not None:
+            self._done_sims += self.model.simulations
+            self._done_hits += getattr(self.model, "cache_hits", 0)
+        t0 = time.perf_counter()
+        self.model, self.point = self.make(point), point
+        facts = getattr(getattr(self.model, "prepared", None), "describe", lambda: {})()
+        self.preparations.append({"at": point, "wall_time_s": time.perf_counter() - t0,
+                                  **{k: facts[k] for k in ("seeds", "grains_per_seed", "n_members") if k in facts}})
+
+    def _current(self, theta):
+        if self.model is None:
+            self.at_iterate(theta)
+        return self.model
+
+    @property
+    def prepared(self):
+        return None if self.model is None else self.model.prepared
+
+    @property
+    def n_members(self) -> int:
+        if self.model is None:
+            raise ValueError("PreparedAtIterate: no members prepared yet (give `initial` or call at_iterate)")
+        return self.model.n_members
+
+    @property
+    def simulations(self) -> int:
+        return self._done_sims + (0 if self.model is None else self.model.simulations)
+
+    @property
+    def cache_hits(self) -> int:
+        return self._done_hits + (0 if self.model is None else getattr(self.model, "cache_hits", 0))
+
+    @property
+    def last_hard(self):
+        return None if self.model is None else getattr(self.model, "last_hard", None)
+
+    def evaluate(self, theta, **kw) -> np.ndarray:
+        return self._current(theta).evaluate(theta, **kw)
 
 
 class StackedModel:
@@ -381,7 +468,9 @@ def calibrate(model, target: dict, sigma: dict, init: dict, bounds: dict, *, met
                "max_iter": max_iter, "loss_tol": loss_tol, **(extra or {})}
     best = (math.inf, theta0)
     for it in range(max_iter):
-        theta = bt.to_physical(np.asarray(u))
+        # The start exactly (u may be float32: its round trip moves theta by ~1e-7).
+        theta = theta0 if it == 0 else bt.to_physical(np.asarray(u))
+        at_centre(model, theta)
         if method == "crn_fd":
             ybar, J, per, sims = crn_fd_jacobian(model, theta, steps, bt, relative=fd_relative)
         elif method == "jvp":
@@ -412,6 +501,7 @@ def calibrate(model, target: dict, sigma: dict, init: dict, bounds: dict, *, met
         if L < best[0]:
             best = (L, theta)
         summary["wall_time_s"] = time.perf_counter() - clock
+        _note_preparations(model, summary)
         if out:
             write_json(out, summary)
         if progress:
@@ -437,6 +527,7 @@ def calibrate(model, target: dict, sigma: dict, init: dict, bounds: dict, *, met
     fitted = theta_fit
     summary["fitted"] = bt.as_dict(fitted)
     if evaluate_final:
+        at_centre(model, fitted)
         y = np.asarray(model.evaluate(fitted))
         summary["simulations"] += y.shape[0]
         summary["achieved"] = dict(zip(out_names, y.mean(0).tolist()))
@@ -446,6 +537,7 @@ def calibrate(model, target: dict, sigma: dict, init: dict, bounds: dict, *, met
         if getattr(model, "last_hard", None):
             summary["achieved_hard"] = model.last_hard  # the members' host-side measures at the fitted point
     summary["wall_time_s"] = time.perf_counter() - clock
+    _note_preparations(model, summary)
     if out:
         write_json(out, summary)
     return summary
@@ -473,6 +565,7 @@ def grid_search(model, target: dict, sigma: dict, bounds: dict, budget: int, *, 
                "simulations": 0, "budget": budget, **(extra or {})}
     best = (math.inf, None, None)
     for q, th in enumerate(grid):
+        at_centre(model, th)
         y = np.asarray(model.evaluate(th))
         summary["simulations"] += y.shape[0]
         L = weighted_loss(y.mean(0), t, s)
@@ -483,6 +576,7 @@ def grid_search(model, target: dict, sigma: dict, bounds: dict, budget: int, *, 
         summary["achieved"] = dict(zip(target, best[2].tolist()))
         summary["achieved_loss"] = best[0]
         summary["wall_time_s"] = time.perf_counter() - clock
+        _note_preparations(model, summary)
         if out:
             write_json(out, summary)
         if progress:

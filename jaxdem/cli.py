@@ -107,6 +107,10 @@ def build_parser() -> argparse.ArgumentParser:
     cal.add_argument("--angle", choices=["base", "flank"], default="base",
                      help="angle compared with the experiment's 21.3 deg: atan(H / R99) (default; docs/physics.md "
                           "§9 says why) or the flank fit of the radial profile")
+    cal.add_argument("--prepare", choices=["iterate", "start", "defaults"], default="iterate",
+                     help="where the columns are filled and settled: at every iterate (default; the loss is read on "
+                          "columns packed by grains of the trial coefficients), once at the start, or once at the "
+                          "scenario's default coefficients")
     cal.add_argument("--settle-ms", type=float, default=None,
                      help="simulated time after the tube has cleared the pile [ms] at which the piles are measured "
                           "(default 200: at rest)")
@@ -206,7 +210,7 @@ def main(argv=None) -> int:
                 raise ValueError("--seeds needs at least one seed")
             summary = slump_calibration.calibrate_slump(args.out, init={"fricr": 0.1, "fricd": 0.3, **init}, seeds=seeds,
                                             max_iter=args.max_iter, scale=args.scale, progress=not args.quiet,
-                                            angle=args.angle, direction=args.direction,
+                                            angle=args.angle, direction=args.direction, prepare=args.prepare,
                                             **_merge_settle(settle, parse_sets(args.set)))
             print(json.dumps({k: summary.get(k) for k in ("target", "initial", "fitted", "achieved", "gradient_method",
                                                           "simulations")}, indent=1, default=str))

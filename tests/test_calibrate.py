@@ -336,4 +336,129 @@ def test_study_script_refuses_a_bad_fit_choice_before_any_work(tmp_path):
         mod.main(["--stage", "real", "--fit", "fricr,fricd,frics", "--fix", "frics=1.0", "--out", str(out)])
     with pytest.raises(ValueError, match="frics"):
         mod.main(["--stage", "real", "--fit", "fricr,fricd,frics", "--init", "frics=3.0", "--out", str(out)])
+    # A wider box admits a start the default box refuses; a malformed box is refused.
+    with pytest.raises(ValueError, match="fricr"):
+        mod.main(["--stage", "real", "--init", "fricr=1.3,fricd=0.1", "--out", str(out)])
+    with pytest.raises(ValueError, match="--bounds fricr"):
+        mod.main(["--stage", "real", "--bounds", "fricr=1.0:0.5", "--out", str(out)])
+    with pytest.raises(ValueError, match="--bounds item"):
+        mod.main(["--stage", "real", "--bounds", "fric=0.1:1", "--out", str(out)])
+    with pytest.raises(ValueError, match="--prepare"):
+        mod.main(["--stage", "synthetic", "--out", str(out)])
+    with pytest.raises(ValueError, match="--prepare"):
+        mod.main(["--stage", "real,study", "--prepare", "start", "--out", str(out)])
     assert not out.exists()
+
+
+class _PreparedLinear:
+    """A linear model whose members depend on where they were prepared: outputs
+    A theta + b + C p for members prepared at p (the slump column packed by grains of p)."""
+
+    names = ("fricr", "fricd")
+    n_members = 2
+    A = np.array([[2.0, 0.5], [-10.0, 30.0]])
+    b = np.array([1.0, 10.0])
+    C = np.array([[-1.0, 0.0], [0.0, 5.0]])
+
+    def __init__(self, point):
+        self.p = np.array([point[k] for k in self.names])
+        self.simulations = 0
+        self.prepared = None
+
+    def evaluate(self, theta):
+        self.simulations += self.n_members
+        y = self.A @ np.asarray(theta) + self.b + self.C @ self.p
+        return y[None] + np.array([[0.01, -0.1], [-0.01, 0.1]])
+
+
+def test_prepared_at_iterate_reads_every_iterate_on_its_own_members():
+    """Members re-made at each iterate: Gauss-Newton (whose FD Jacobian leaves the preparation's
+    own dependence C out) converges to the point where the consistently prepared outputs hit the
+    target, (A + C) theta + b = y; members prepared once at the start would stop elsewhere."""
+    truth = np.array([0.3, 0.6])
+    y = (_PreparedLinear.A + _PreparedLinear.C) @ truth + _PreparedLinear.b
+    target, sigma = {"H_mm": y[0], "angle_deg": y[1]}, {"H_mm": 0.1, "angle_deg": 0.9}
+    bounds = {"fricr": (0.005, 1.0), "fricd": (0.01, 1.5)}
+    init = {"fricr": 0.1, "fricd": 0.3}
+    made = []
+
+    def make(point):
+        made.append(point)
+        return _PreparedLinear(point)
+
+    m = cal.PreparedAtIterate(make, ("fricr", "fricd"), initial=init)
+    kw = dict(fd_steps={"fricr": 0.25, "fricd": 0.25}, direction="gauss_newton", loss_tol=1e-10, max_iter=25,
+              progress=False, fitted="last")
+    s = cal.calibrate(m, target, sigma, init, bounds, **kw)
+    assert [s["fitted"]["fricr"], s["fitted"]["fricd"]] == pytest.approx(truth.tolist(), abs=1e-4)
+    # One preparation per distinct centre: the start (once, though the loop visits it again) and
+    # each later iterate; the final evaluation at the last iterate reuses its members.
+    centres = [tuple(it["theta"].values()) for it in s["iterations"]]
+    assert len(made) == len(set(centres)) and made[0] == init
+    assert [p["at"] for p in s["preparations"]] == made
+    assert s["simulations"] == m.simulations == 4 * 2 * len(centres) + 2
+    # The loss at every iterate is read on that iterate's members.
+    for it in s["iterations"]:
+        th = np.array(list(it["theta"].values()))
+        expect = (_PreparedLinear.A + _PreparedLinear.C) @ th + _PreparedLinear.b
+        assert list(it["outputs"].values()) == pytest.approx(expect.tolist(), rel=1e-9)
+    fixed = cal.calibrate(_PreparedLinear(init), target, sigma, init, bounds, **kw)
+    assert abs(fixed["fitted"]["fricr"] - truth[0]) > 0.05  # once-prepared members stop elsewhere
+
+
+def test_slump_model_prepares_the_columns_where_it_is_told(tmp_path):
+    """prepare="start" fills and settles the columns with the start's and the fixed coefficients
+    (the same column as the scenario's own build with them); "defaults" with the scenario's;
+    "iterate" re-makes them when the centre moves; a bad mode or a missing start is refused."""
+    jaxdem.enable_float64()
+    from jaxdem.scenarios import slump, slump_calibration as sc
+
+    kw = dict(seeds=(0,), scale="small", dtype="float64", names=("fricr",), fixed={"frics": 0.9}, settle_s=0.002,
+              **TINY)
+    start = {"fricr": 0.8}
+    m, sv = sc.slump_model(prepare="start", start=start, **kw)
+    st, _, params, _ = slump.build("small", 0, "float64", False, **TINY, fricr=0.8, frics=0.9)
+    assert m.prepared.n_grains == (st.n,)
+    np.testing.assert_array_equal(np.asarray(m.prepared.states.position)[0, :st.n], np.asarray(st.position))
+    assert float(m.prepared.params.fricr) == pytest.approx(0.8) and float(m.prepared.params.frics) == pytest.approx(0.9)
+    d, _ = sc.slump_model(prepare="defaults", start=None, **kw)
+    assert float(d.prepared.params.fricr) == pytest.approx(0.1) and d.fixed == {"frics": 0.9}
+    it, _ = sc.slump_model(prepare="iterate", start=start, **kw)
+    first = it.prepared
+    it.at_iterate(np.array([0.8]))
+    assert it.prepared is first
+    it.at_iterate(np.array([0.4]))
+    assert float(it.prepared.params.fricr) == pytest.approx(0.4) and len(it.preparations) == 2
+    with pytest.raises(ValueError, match="prepare"):
+        sc.slump_model(prepare="once", start=start, **kw)
+    with pytest.raises(ValueError, match="start"):
+        sc.slump_model(prepare="iterate", start=None, **kw)
+
+
+def test_column_cache_returns_the_built_column(tmp_path, monkeypatch):
+    """build(cache=True) stores the levelled column; a second call reads it: the same grains,
+    motion, contact history and time step, and the same lift to 1e-12 m (dropping the restored
+    history moves the grains by ~2e-6 m in this lift); the lift's fields share the entry,
+    another seed is another entry."""
+    jaxdem.enable_float64()
+    from jaxdem import simulate
+    from jaxdem.scenarios import slump
+
+    monkeypatch.setenv("JAXDEM_CACHE", str(tmp_path))
+    col = dict(TINY, tube_diameter=4.0e-3, fill_height=3.0e-3, prep_time=0.02, relax_time=0.002)  # ~70 grains in contact
+    a = slump.build("small", 0, "float64", False, cache=True, **col)
+    assert len(list(tmp_path.glob("slump-column-*.npz"))) == 1
+    assert float(jnp.abs(a[0].pair_history["tangential"]).max()) > 1e-7  # springs to restore
+    b = slump.build("small", 0, "float64", False, cache=True, **col)
+    assert len(list(tmp_path.glob("slump-column-*.npz"))) == 1
+    for f in ("position", "velocity", "angular_velocity", "radius", "time"):
+        np.testing.assert_array_equal(np.asarray(getattr(a[0], f)), np.asarray(getattr(b[0], f)))
+    assert float(a[2].dt) == float(b[2].dt) and a[3] == b[3]
+    n = 400
+    sa = simulate.advance(slump._start_lift(a[0], 0.3), a[2], a[1], jnp.asarray(n, jnp.int32))
+    sb = simulate.advance(slump._start_lift(b[0], 0.3), b[2], b[1], jnp.asarray(n, jnp.int32))
+    np.testing.assert_allclose(np.asarray(sb.position), np.asarray(sa.position), rtol=0, atol=1e-12)
+    slump.build("small", 0, "float64", False, cache=True, **{**col, "lift_speed": 0.1})  # the lift's field: same entry
+    assert len(list(tmp_path.glob("slump-column-*.npz"))) == 1
+    slump.build("small", 1, "float64", False, cache=True, **col)
+    assert len(list(tmp_path.glob("slump-column-*.npz"))) == 2

@@ -108,11 +108,40 @@ def _start_lift(state, lift_speed):
     return state.replace(walls=dataclasses.replace(w, cyl_velocity=jnp.zeros_like(w.cyl_velocity).at[..., 2].set(lift_speed)))
 
 
-def build(scale="small", seed=0, dtype="float32", progress=True, **overrides):
-    """Fill, settle, level and re-settle the tube (no output). Returns (state, config, params, sv)."""
+# Fields of the scenario that do not change the filled column (the lift's and the output's).
+_LIFT_ONLY = ("lift_speed", "max_time", "output_interval", "profile_bin")
+COLUMN_CACHE_VERSION = 1  # raise when the filling changes, so that no stale column is read
+
+
+def build(scale="small", seed=0, dtype="float32", progress=True, cache=False, **overrides):
+    """Fill, settle, level and re-settle the tube (no output). Returns (state, config, params, sv).
+
+    cache: read the levelled column from $JAXDEM_CACHE (`experiment.cached`) if it holds one made
+    with the same inputs (scenario fields except the lift's, Params, seed, dtype), else build it and
+    store it there. A cached column is restored like a checkpoint: the same grains, velocities,
+    spins and contact history, the neighbour lists rebuilt from the positions."""
+    from .. import checkpoint
+    from ..experiment import cached
+
     run = Run("slump", FIELDS, None, scale=scale, seed=seed, dtype=dtype, progress=progress, overrides=overrides)
-    state, config, params, setup = _pour(run)
-    state, config, _ = run.phases(state, config, params, _filling(run, params, state.n, setup), meta={})
+    made = {}
+
+    def compute():
+        state, config, params, setup = _pour(run)
+        poured = state.n
+        state, config, _ = run.phases(state, config, params, _filling(run, params, poured, setup), meta={})
+        made.update(state=state, config=config, params=params)
+        return checkpoint.state_arrays(state), {"setup": setup, "time_step_s": float(params.dt), "poured": poured}
+
+    key = {"sv": {k: v for k, v in run.sv.items() if k not in _LIFT_ONLY}, "params": run.params.to_dict(),
+           "seed": run.seed, "dtype": dtype, "version": COLUMN_CACHE_VERSION}
+    arrays, info = cached("slump-column", key, compute, cache)
+    if made:
+        return made["state"], made["config"], made["params"], run.sv
+    x, r = arrays["position"], arrays["radius"]
+    template, config = _maker(run.sv, info["setup"], dtype)(x, r, wall_overlap_tolerance=math.inf)
+    state, config = checkpoint.restore_state(template, arrays, config)
+    params = resolve_params(run.params.replace(dt=jnp.asarray(info["time_step_s"], run.params.dt.dtype)), r)
     return state, config, params, run.sv
 
 

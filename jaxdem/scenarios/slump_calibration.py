@@ -93,13 +93,15 @@ def _ghost_positions(extra, box_lo, box_hi, rmax):
 
 def prepare_columns(seeds=(0, 1, 2, 3), scale: str = "small", dtype: str = "float64", progress: bool = False,
                     settle_s: float = CALIBRATION_SETTLE_S, headroom: float = 1.3, n_pad: int | None = None,
-                    **overrides) -> PreparedSlump:
+                    cache: bool = True, **overrides) -> PreparedSlump:
     """Fill, settle and level one column per seed ONCE, pad them to one particle count with
     ghost grains, give them one neighbour capacity and start the tube. `overrides` as for
-    `build`; `scale="full", **MID_SCALE` gives the mid calibration scale (`CALIBRATION_SCALES`)."""
+    `build`; `scale="full", **MID_SCALE` gives the mid calibration scale (`CALIBRATION_SCALES`).
+    cache: read and store each seed's levelled column in $JAXDEM_CACHE (`build(cache=True)`), so
+    that a resumed fit does not fill its columns again."""
     from ..batch import harmonise, stack
 
-    built = [build(scale, int(s), dtype, progress, **overrides) for s in seeds]
+    built = [build(scale, int(s), dtype, progress, cache=cache, **overrides) for s in seeds]
     sv, params, cfg0 = built[0][3], built[0][2], built[0][1]
     n_real = [b[0].n for b in built]
     M = n_pad or max(n_real)
@@ -165,6 +167,56 @@ class SlumpEnsemble(Ensemble):
                          observe_key=None if angle == "flank" else f"angle={angle}")
 
 
+#: Where a fit's columns are filled and settled: "iterate" (at every iterate, grid point and the
+#: fitted point: the loss is read on columns packed by grains of the trial coefficients, as the
+#: experiment's tube was filled with the sand it measures), "start" (once, at the fit's start)
+#: or "defaults" (once, at the scenario's default coefficients).
+PREPARE_MODES = ("iterate", "start", "defaults")
+
+
+def slump_model(seeds=(0, 1, 2, 3), scale: str = "mid", dtype: str = "float64", names=("fricr", "fricd"),
+                fixed: dict | None = None, prepare: str = "iterate", start: dict | None = None,
+                cache: str | None = None, angle: str = "base", settle_s: float = CALIBRATION_SETTLE_S,
+                progress: bool = False, **overrides):
+    """The slump calibration model at a calibration scale (`CALIBRATION_SCALES` or the slump's
+    "small"), its columns prepared as `prepare` says (`PREPARE_MODES`): a `SlumpEnsemble`
+    ("start", "defaults") or a `calibrate.PreparedAtIterate` of them ("iterate"). names: the
+    fitted coefficients; fixed: other Params values of every lift (and of the preparation unless
+    prepare = "defaults"); start: the fit's start {name: value} (needed by "start" and "iterate").
+    `overrides`: slump fields of the preparation and every lift (e.g. laws). Returns (model,
+    scenario values of the prepared columns' scale)."""
+    from ..calibrate import PreparedAtIterate
+
+    if prepare not in PREPARE_MODES:
+        raise ValueError(f"prepare = {prepare!r} must be one of {PREPARE_MODES}")
+    base_scale, base = _scale(scale)
+    names, fixed = tuple(names), dict(fixed or {})
+    if prepare != "defaults":
+        if start is None or set(start) != set(names):
+            raise ValueError(f"prepare = {prepare!r} needs the start of the fit for every fitted coefficient "
+                             f"{names}, got {start}")
+
+    def make(point: dict) -> SlumpEnsemble:
+        physics = {} if point is None else {**fixed, **point}
+        prep = prepare_columns(seeds=seeds, scale=base_scale, dtype=dtype, progress=progress, settle_s=settle_s,
+                               **{**base, **overrides, **physics})
+        return SlumpEnsemble(prep, names=names, fixed=fixed, progress=progress, cache=cache, angle=angle)
+
+    if prepare == "iterate":
+        model = PreparedAtIterate(make, names, initial=start)
+    else:
+        model = make(None if prepare == "defaults" else dict(start))
+    return model, model.prepared.sv
+
+
+def _scale(scale: str):
+    if scale in CALIBRATION_SCALES:
+        return CALIBRATION_SCALES[scale]
+    if scale == "small":
+        return scale, {}
+    raise ValueError(f"scale = {scale!r} must be one of {[*CALIBRATION_SCALES, 'small']}")
+
+
 def calibration_target(sv: dict) -> tuple[dict, dict]:
     """(target, sigma) at the scale of `sv`: H = 7.0/8.0 of the fill height (the paper's 7.0 mm of
     an 8 mm fill), angle 21.3 +- 0.9 deg; sigma_H = the angle's relative uncertainty applied to H."""
@@ -174,14 +226,15 @@ def calibration_target(sv: dict) -> tuple[dict, dict]:
 
 def calibrate_slump(out: str, init: dict | None = None, seeds=(0, 1, 2, 3), max_iter: int = 6, fd_rel: float = 0.25,
                     scale: str = "mid", progress: bool = True, seed_noise: bool = True, angle: str = "base",
-                    direction: str = "gauss_newton", **overrides) -> dict:
+                    direction: str = "gauss_newton", prepare: str = "iterate", **overrides) -> dict:
     """Fit (fricr, fricd) to the slump target with optax: CRN central FD of the ensemble mean on the
     logit box; direction "gauss_newton" (default: full Levenberg-Marquardt steps through
     optax.sgd, fitted = the last iterate) or "gradient" (adam, lr 0.5 x 0.9^k, fitted = the mean of
     the last half of the iterates); writes
     `out/summary.json` after every iteration and every member run to `out/evaluations/` (the same
     call after an interruption replays them and continues). scale: a name of `CALIBRATION_SCALES`
-    ("mid", "reduced", "full") or the slump's "small" scale; `overrides`: slump fields and Params,
+    ("mid", "reduced", "full") or the slump's "small" scale; prepare: where the columns are filled
+    (`PREPARE_MODES`; default "iterate", at every iterate); `overrides`: slump fields and Params,
     and `settle_s`, the simulated time [s] after the tube has cleared the pile at which the piles
     are measured (default `CALIBRATION_SETTLE_S`, at rest).
     seed_noise: weight the loss by the experiment's sigma and the ensemble mean's seed noise at
@@ -192,31 +245,30 @@ def calibrate_slump(out: str, init: dict | None = None, seeds=(0, 1, 2, 3), max_
 
     from .. import calibrate as cal
 
-    if scale in CALIBRATION_SCALES:
-        base_scale, base = CALIBRATION_SCALES[scale]
-    elif scale == "small":
-        base_scale, base = scale, {}
-    else:
-        raise ValueError(f"scale = {scale!r} must be one of {[*CALIBRATION_SCALES, 'small']}")
+    _scale(scale)
     _check_angle(angle)
-    kw = {**base, **overrides}
-    prep = prepare_columns(seeds=seeds, scale=base_scale, progress=progress, **kw)
-    target, sigma = calibration_target(prep.sv)
+    if prepare not in PREPARE_MODES:
+        raise ValueError(f"prepare = {prepare!r} must be one of {PREPARE_MODES}")
     if direction == "gauss_newton":
         sched, fitted = 1.0, "last"
     elif direction == "gradient":
         sched, fitted = optax.exponential_decay(0.5, transition_steps=1, decay_rate=0.9), "average"
     else:
         raise ValueError(f"direction = {direction!r} must be 'gauss_newton' or 'gradient'")
-    os.makedirs(out, exist_ok=True)
-    model = SlumpEnsemble(prep, progress=progress, cache=os.path.join(out, "evaluations"), angle=angle)
     init = init or {"fricr": 0.1, "fricd": 0.3}
+    os.makedirs(out, exist_ok=True)
+    settle = overrides.pop("settle_s", CALIBRATION_SETTLE_S)
+    model, sv = slump_model(seeds, scale, overrides.pop("dtype", "float64"), names=tuple(init), prepare=prepare,
+                            start=init, cache=os.path.join(out, "evaluations"), angle=angle, settle_s=settle,
+                            progress=progress, **overrides)
+    prep = model.prepared
+    target, sigma = calibration_target(sv)
     noise = None
     if seed_noise and len(seeds) > 1:
         sigma, noise = cal.noise_weighted_sigma(model, init, sigma)
     return cal.calibrate(model, target, sigma, init, CALIBRATION_BOUNDS,
-                         method="crn_fd", fd_steps={"fricr": fd_rel, "fricd": fd_rel}, learning_rate=sched,
+                         method="crn_fd", fd_steps={k: fd_rel for k in init}, learning_rate=sched,
                          direction=direction, fitted=fitted, max_iter=max_iter, loss_tol=0.25,
                          out=os.path.join(out, "summary.json"), progress=progress,
                          extra={"scale": {"name": scale, **prep.describe()}, "seeds": list(seeds), "angle": angle,
-                                "loss_weights": noise or "experiment only"})
+                                "loss_weights": noise or "experiment only", "prepared_at": prepare})
