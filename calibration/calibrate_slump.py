@@ -193,7 +193,8 @@ def parse_bounds(text: str) -> dict:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--stage", default="all", help="study,real,synthetic,grid or all")
+    ap.add_argument("--stage", default="all", help="study,real,synthetic,grid,point or all (point: the ensemble at "
+                                                   "--init only, written to point{tag}.json; not part of all)")
     ap.add_argument("--seeds", default="0,1,2,3")
     ap.add_argument("--out", default=os.path.join("runs", "calibration"), help="output folder (default %(default)s)")
     ap.add_argument("--max-iter", type=int, default=8)
@@ -281,6 +282,8 @@ def main(argv=None):
     starts = [only(st) for st in STARTS]
     fkw = dict(lr0=a.lr0, decay=a.lr_decay, fitted=a.fitted, direction=a.direction, lm_damping=a.lm_damping)
     stages = {"study", "real", "synthetic", "grid"} if a.stage == "all" else set(a.stage.split(","))
+    if not stages <= {"study", "real", "synthetic", "grid", "point"}:
+        raise ValueError(f"--stage {a.stage!r}: expected stages of study, real, synthetic, grid, point (or all)")
     clock = time.perf_counter()
     seeds = tuple(int(s) for s in a.seeds.split(","))
     if not a.settle_ms >= 0:
@@ -399,6 +402,21 @@ def main(argv=None):
                                    "within_2sd": ({k: abs(s["fitted"][k] - TRUTH_[k]) <= 2 * u["sd"][k] for k in TRUTH_}
                                                   if u else None)}
             cal.write_json(path, res)
+    if "point" in stages:
+        path = os.path.join(a.out, f"point{a.tag}.json")
+        th = np.array([init_d[k] for k in model.names])
+        cal.at_centre(model, th)
+        t0 = time.perf_counter()
+        y = np.asarray(model.evaluate(th))
+        pr = model.prepared
+        res = {"at": init_d, "fixed_during_lift": fixed, "target": target, "sigma": sigma,
+               "outputs": dict(zip(target, y.mean(0).tolist())),
+               "member_sd": dict(zip(target, (y.std(0, ddof=1) if len(y) > 1 else np.zeros(y.shape[1])).tolist())),
+               "members": y.tolist(), "hard": model.last_hard, "grains_per_seed": list(pr.n_grains),
+               "loss": cal.weighted_loss(y.mean(0), [target[k] for k in target], [sigma[k] for k in target]),
+               "wall_time_s": time.perf_counter() - t0, "scale": scale, "seeds": list(seeds)}
+        cal.write_json(path, res)
+        print(json.dumps({k: res[k] for k in ("at", "outputs", "grains_per_seed")}), file=sys.stderr)
     if "grid" in stages:
         budget = a.budget
         if not budget:

@@ -304,6 +304,10 @@ class PreparedAtIterate:
     def last_hard(self):
         return None if self.model is None else getattr(self.model, "last_hard", None)
 
+    @property
+    def last_states(self):
+        return [] if self.model is None else getattr(self.model, "last_states", [])
+
     def evaluate(self, theta, **kw) -> np.ndarray:
         return self._current(theta).evaluate(theta, **kw)
 

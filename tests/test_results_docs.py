@@ -19,6 +19,7 @@ that neither page cites, and on text that reads as a lab notebook.
     python tests/test_results_docs.py     # lists every quoted number with its source (a failure exits 1)
 """
 
+import collections
 import json
 import math
 import os
@@ -116,16 +117,19 @@ def test_marker_check_can_fail():
 
 
 def test_every_curated_file_is_cited():
+    """Each curated file is named by a page: by its bare name where no other curated file has it,
+    else by at least its folder and name (`full_dry_fricr0.1/stress_strain.png`), so that a
+    citation of one case's figure does not count for another's."""
     text = "".join(open(os.path.join(ROOT, p)).read() for p in DOCS)
+    files = [os.path.relpath(os.path.join(base, f), ROOT) for d in CURATED
+             for base, _, names in os.walk(os.path.join(ROOT, d)) for f in names if f.endswith((".json", ".png"))]
+    count = collections.Counter(os.path.basename(f) for f in files)
     missing = []
-    for d in CURATED:
-        for base, _, files in os.walk(os.path.join(ROOT, d)):
-            for f in files:
-                if f.endswith((".json", ".png")):
-                    rel = os.path.relpath(os.path.join(base, f), ROOT)
-                    short = os.path.relpath(rel, "calibration") if rel.startswith("calibration/") else rel
-                    if rel not in text and short not in text and f not in text:
-                        missing.append(rel)
+    for rel in files:
+        name = os.path.basename(rel)
+        cited = os.path.join(os.path.basename(os.path.dirname(rel)), name) if count[name] > 1 else name
+        if cited not in text:
+            missing.append(rel)
     assert not missing, f"curated files no page cites: {missing}"
 
 
