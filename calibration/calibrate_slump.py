@@ -413,6 +413,8 @@ def main(argv=None):
                "outputs": dict(zip(target, y.mean(0).tolist())),
                "member_sd": dict(zip(target, (y.std(0, ddof=1) if len(y) > 1 else np.zeros(y.shape[1])).tolist())),
                "members": y.tolist(), "hard": model.last_hard, "grains_per_seed": list(pr.n_grains),
+               "hard_mean": {k: float(np.mean([h[k] for h in model.last_hard])) for k in (model.last_hard or [{}])[0]
+                             if all(isinstance(h.get(k), (int, float)) for h in model.last_hard)},
                "loss": cal.weighted_loss(y.mean(0), [target[k] for k in target], [sigma[k] for k in target]),
                "wall_time_s": time.perf_counter() - t0, "scale": scale, "seeds": list(seeds)}
         cal.write_json(path, res)

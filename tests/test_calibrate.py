@@ -462,3 +462,33 @@ def test_column_cache_returns_the_built_column(tmp_path, monkeypatch):
     assert len(list(tmp_path.glob("slump-column-*.npz"))) == 1
     slump.build("small", 1, "float64", False, cache=True, **col)
     assert len(list(tmp_path.glob("slump-column-*.npz"))) == 2
+
+
+@pytest.mark.slow
+def test_point_stage_reads_the_ensemble_on_columns_filled_at_the_point(tmp_path):
+    """calibrate_slump.py --stage point --prepare start: one reduced-scale column filled with the
+    point's coefficients (the grain count of the scenario's own build with them), its soft and
+    hard measures and their means written to point{tag}.json; the same command again replays
+    the cached member run."""
+    import importlib.util
+    import json
+    import os
+
+    from jaxdem.scenarios import slump, slump_calibration as sc
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    spec = importlib.util.spec_from_file_location("calibrate_slump", os.path.join(root, "calibration", "calibrate_slump.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    argv = ["--stage", "point", "--scale", "reduced", "--seeds", "0", "--init", "fricr=0.6,fricd=0.2",
+            "--fix", "frics=0.9", "--prepare", "start", "--settle-ms", "2", "--tag", "_t", "--out", str(tmp_path)]
+    mod.main(argv)
+    res = json.load(open(tmp_path / "point_t.json"))
+    st, *_ = slump.build("small", 0, "float64", False, cache=True, **sc.REDUCED_SCALE, fricr=0.6, fricd=0.2, frics=0.9)
+    assert res["grains_per_seed"] == [st.n]
+    assert res["outputs"]["H_mm"] == pytest.approx(res["members"][0][0])
+    assert res["hard_mean"]["pile_height_mm"] == pytest.approx(res["hard"][0]["pile_height_mm"])
+    assert res["at"] == {"fricr": 0.6, "fricd": 0.2} and res["fixed_during_lift"] == {"frics": 0.9}
+    mod.main(argv)
+    assert json.load(open(tmp_path / "point_t.json"))["members"] == res["members"]
+    assert len(list((tmp_path / "evaluations").glob("*.json"))) == 1
