@@ -140,7 +140,7 @@ def study(model, out, theta0=PAPER):
 
 
 def fit(model, target, sigma, init, out_path, max_iter, extra, lr0=0.5, decay=0.9, fitted="average",
-        direction="gradient", lm_damping=0.1):
+        direction="gradient", lm_damping=0.1, loss_tol=0.25):
     import optax
 
     sched = optax.exponential_decay(lr0, transition_steps=1, decay_rate=decay)
@@ -151,9 +151,14 @@ def fit(model, target, sigma, init, out_path, max_iter, extra, lr0=0.5, decay=0.
         opt, label = optax.adam(sched), f"adam, lr = {lr0} x {decay}^k"
     extra = {**extra, "learning_rate_schedule": label}
     s = cal.calibrate(model, target, sigma, init, BOUNDS, method="crn_fd", fd_steps={k: FD_REL for k in model.names},
-                      learning_rate=sched, optimizer=opt, max_iter=max_iter, loss_tol=0.25,
+                      learning_rate=sched, optimizer=opt, max_iter=max_iter, loss_tol=loss_tol,
                       out=out_path, extra=extra, fitted=fitted, direction=direction, lm_damping=lm_damping)
     s["fitted_uncertainty"] = param_uncertainty(s)
+    rest = [h.get("at_rest") for h in s.get("achieved_hard") or []]
+    s["achieved_at_rest"] = all(rest) if rest and None not in rest else None
+    if s["achieved_at_rest"] is False:
+        print(f"[fit] not every pile at the fitted point is at rest (per seed {rest}): measure later (--settle-ms)",
+              file=sys.stderr)
     cal.write_json(out_path, s)
     return s
 
@@ -207,6 +212,9 @@ def main(argv=None):
                          "or the last iterate moved by its step (with --max-iter 1: one Gauss-Newton step)")
     ap.add_argument("--direction", default="gradient", choices=("gradient", "gauss_newton"),
                     help="optimiser direction: the loss gradient (adam) or Levenberg-Marquardt steps (sgd)")
+    ap.add_argument("--loss-tol", type=float, default=0.25,
+                    help="stop when the weighted loss (sum of squared residuals in sigmas) is below this (default "
+                         "%(default)s: both outputs within half a sigma)")
     ap.add_argument("--lm-damping", type=float, default=0.1, help="Levenberg-Marquardt damping (gauss_newton)")
     ap.add_argument("--init", default=None, help="start of the real fit, e.g. fricr=0.3,fricd=0.1 (default the "
                     "paper's %s)" % PAPER)
@@ -280,7 +288,10 @@ def main(argv=None):
     truth_d = parse_point(a.truth, "--truth", only(TRUTH)) if a.truth else only(TRUTH)
     init_d = parse_point(a.init, "--init", only(PAPER)) if a.init else only(PAPER)
     starts = [only(st) for st in STARTS]
-    fkw = dict(lr0=a.lr0, decay=a.lr_decay, fitted=a.fitted, direction=a.direction, lm_damping=a.lm_damping)
+    if not (math.isfinite(a.loss_tol) and a.loss_tol >= 0):
+        raise ValueError(f"--loss-tol = {a.loss_tol} [-] must be >= 0")
+    fkw = dict(lr0=a.lr0, decay=a.lr_decay, fitted=a.fitted, direction=a.direction, lm_damping=a.lm_damping,
+               loss_tol=a.loss_tol)
     stages = {"study", "real", "synthetic", "grid"} if a.stage == "all" else set(a.stage.split(","))
     if not stages <= {"study", "real", "synthetic", "grid", "point"}:
         raise ValueError(f"--stage {a.stage!r}: expected stages of study, real, synthetic, grid, point (or all)")
@@ -415,6 +426,7 @@ def main(argv=None):
                "members": y.tolist(), "hard": model.last_hard, "grains_per_seed": list(pr.n_grains),
                "hard_mean": {k: float(np.mean([h[k] for h in model.last_hard])) for k in (model.last_hard or [{}])[0]
                              if all(isinstance(h.get(k), (int, float)) for h in model.last_hard)},
+               "at_rest": [h.get("at_rest") for h in model.last_hard],
                "loss": cal.weighted_loss(y.mean(0), [target[k] for k in target], [sigma[k] for k in target]),
                "wall_time_s": time.perf_counter() - t0, "scale": scale, "seeds": list(seeds)}
         cal.write_json(path, res)

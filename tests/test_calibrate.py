@@ -343,6 +343,8 @@ def test_study_script_refuses_a_bad_fit_choice_before_any_work(tmp_path):
         mod.main(["--stage", "real", "--bounds", "fricr=1.0:0.5", "--out", str(out)])
     with pytest.raises(ValueError, match="--bounds item"):
         mod.main(["--stage", "real", "--bounds", "fric=0.1:1", "--out", str(out)])
+    with pytest.raises(ValueError, match="--loss-tol"):
+        mod.main(["--stage", "real", "--loss-tol", "-1", "--out", str(out)])
     with pytest.raises(ValueError, match="--prepare"):
         mod.main(["--stage", "synthetic", "--out", str(out)])
     with pytest.raises(ValueError, match="--prepare"):
@@ -488,7 +490,27 @@ def test_point_stage_reads_the_ensemble_on_columns_filled_at_the_point(tmp_path)
     assert res["grains_per_seed"] == [st.n]
     assert res["outputs"]["H_mm"] == pytest.approx(res["members"][0][0])
     assert res["hard_mean"]["pile_height_mm"] == pytest.approx(res["hard"][0]["pile_height_mm"])
+    # 2 ms after clearing the pile still flows: the member says it is not at rest.
+    assert res["at_rest"] == [False] and res["hard"][0]["translational_ke_per_grain_J"] > 1e-12
     assert res["at"] == {"fricr": 0.6, "fricd": 0.2} and res["fixed_during_lift"] == {"frics": 0.9}
     mod.main(argv)
     assert json.load(open(tmp_path / "point_t.json"))["members"] == res["members"]
     assert len(list((tmp_path / "evaluations").glob("*.json"))) == 1
+
+
+def test_hard_measures_report_the_kinetic_energy_and_rest(tiny):
+    """measure_hard's translational energy per grain equals the integrator's (ghost grains, which
+    are inactive, left out), and at_rest compares it with the scenario's rest_ke_per_grain."""
+    from jaxdem.scenarios import slump
+
+    st = tiny.member(0)
+    st = st.replace(velocity=st.velocity.at[0].set(jnp.array([0.01, 0.0, -0.02])))
+    n = int(np.asarray(st.active).sum())
+    h = slump.measure_hard(st, tiny.sv, density=float(tiny.params.density))
+    ke = float(simulate.translational_kinetic_energy(st.replace(velocity=jnp.where(st.active[:, None], st.velocity, 0.0)),
+                                                     tiny.params)) / n
+    assert h["translational_ke_per_grain_J"] == pytest.approx(ke, rel=1e-9) and ke > 0
+    assert h["at_rest"] == (ke < tiny.sv["rest_ke_per_grain"])
+    still = slump.measure_hard(st.replace(velocity=jnp.zeros_like(st.velocity)), tiny.sv, density=2650.0)
+    assert still["at_rest"] and still["translational_ke_per_grain_J"] == 0.0
+    assert "at_rest" not in slump.measure_hard(st, tiny.sv)
