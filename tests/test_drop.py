@@ -290,3 +290,40 @@ def test_batched_overflow_regrows_and_matches_single_run():
     np.testing.assert_allclose(np.asarray(out.position[1]), np.asarray(ref.position), atol=1e-9)
 
 
+
+
+def test_plug_preparation_cut_short_continues_from_its_partial_state(tmp_path, monkeypatch):
+    """A dry-plug settling interrupted after two chunks leaves its state beside the cache entry;
+    the next call continues from there (not from the pour) and gives the plug of an
+    uninterrupted preparation; the partial state is removed once the entry is written."""
+    from jaxdem.experiment import Run
+    from jaxdem.scenarios import drop_plug
+
+    kw = {**TINY, "prep_time": 0.004}
+    run_ = Run("drop", drop.FIELDS, None, scale="small", seed=0, dtype="float32", progress=False, overrides=kw)
+    sv, params = run_.sv, run_.params
+    real = drop_plug.run
+
+    def crashing(*a, on_chunk=None, **k):
+        seen = []
+
+        def oc(s):
+            on_chunk(s)
+            seen.append(1)
+            if len(seen) == 2:
+                raise RuntimeError("cut short")
+        return real(*a, on_chunk=oc, **k)
+
+    monkeypatch.setenv("JAXDEM_CACHE", str(tmp_path / "a"))
+    monkeypatch.setattr(drop_plug, "run", crashing)
+    with pytest.raises(RuntimeError, match="cut short"):
+        drop_plug.prepare_plug(sv, params, progress=False)
+    assert len(list((tmp_path / "a").glob("drop-plug-*.partial.npz"))) == 1
+    monkeypatch.setattr(drop_plug, "run", real)
+    resumed = drop_plug.prepare_plug(sv, params, progress=False)
+    assert resumed.info["prep_resumed_from_step"] == 10000 and resumed.info["prep_steps"] > 10000
+    assert not list((tmp_path / "a").glob("drop-plug-*.partial.npz"))
+    monkeypatch.setenv("JAXDEM_CACHE", str(tmp_path / "b"))
+    whole = drop_plug.prepare_plug(sv, params, progress=False)
+    assert whole.info["prep_resumed_from_step"] == 0
+    np.testing.assert_allclose(resumed.position, whole.position, rtol=0, atol=1e-9)

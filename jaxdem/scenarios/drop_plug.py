@@ -6,13 +6,15 @@ run in.
 
 from __future__ import annotations
 
+import json
 import math
+import os
 import time
 
 import numpy as np
 
-from .. import measure, packing
-from ..experiment import cached
+from .. import checkpoint, measure, packing
+from ..experiment import cache_path, cached
 from ..simulate import kinetic_energy, resolve_params, run
 from ..state import make_state
 from ..walls import make_walls
@@ -52,6 +54,12 @@ def prepare_plug(sv, params, dtype="float32", seed=0, progress=True, cache=True,
     Dry first: the paper prepares its specimens at a controlled dry density before wetting them;
     poured with bridges on, grains stick at first touch and the plug stays far looser. `runner`: a
     `Run` whose memory check the grain count must pass (for `members` cases)."""
+    key = {**{k: sv[k] for k in _PLUG_KEYS}, "seed": seed, "dtype": dtype, "version": 1,
+           "params": {k: v for k, v in params.to_dict().items() if k not in _WET_FIELDS}}
+    # The settling is long at the paper's E (about 10^6 steps): with the cache on, its state is
+    # kept beside the entry after every chunk, and a preparation cut short continues from there.
+    partial = cache_path("drop-plug", key)[:-len(".npz")] + ".partial.npz" if cache else None
+
     def compute():
         R, H = 0.5 * sv["specimen_diameter"], sv["specimen_height"]
         mean_mass = packing.mean_volume("river_sand", sv["size_scale"]) * float(params.density)
@@ -59,21 +67,35 @@ def prepare_plug(sv, params, dtype="float32", seed=0, progress=True, cache=True,
         if runner is not None:
             runner.check_memory(n, members)
         x, r = packing.loose_column(n, R, "river_sand", seed=seed, scale=sv["size_scale"])
-        state, config = in_ring(sv, dtype, x, r)
+        top = ring_top(x, r)
+        state, config = in_ring(sv, dtype, x, r, top=top)
         p = resolve_params(params, r)
         steps = int(math.ceil(sv["prep_time"] / float(p.dt))) if sv["prep_time"] > 0 else 0
+        done = 0
+        if partial is not None and os.path.exists(partial):
+            saved, meta = checkpoint.load(partial)
+            if meta.get("key") == json.loads(json.dumps(key, default=str)):
+                state, config = checkpoint.restore_state(state, saved[0], config)
+                done = int(meta["steps_done"])
         t0 = time.perf_counter()
-        if steps:
-            state, config, _ = run(state, p, config, steps, chunk=5000, progress=progress, label="drop: plug prep")
+
+        def keep(s):
+            os.makedirs(os.path.dirname(partial), exist_ok=True)
+            checkpoint.save(partial, [s], {"key": key, "steps_done": int(s.step)})
+
+        if steps > done:
+            state, config, _ = run(state, p, config, steps - done, chunk=5000, progress=progress,
+                                   label="drop: plug prep" + (f" (from step {done})" if done else ""),
+                                   on_chunk=keep if partial is not None else None)
         info = {"prep_steps": steps, "prep_wall_time_s": time.perf_counter() - t0, "prep_time_step_s": float(p.dt),
-                "kinetic_energy_after_prep_J": float(kinetic_energy(state, p))}
+                "prep_resumed_from_step": done, "kinetic_energy_after_prep_J": float(kinetic_energy(state, p))}
         return {"position": np.asarray(state.position), "radius": np.asarray(state.radius),
                 "pair_i": np.asarray(state.pairs.i), "pair_j": np.asarray(state.pairs.j),
                 **{f"hist_{k}": np.asarray(v) for k, v in state.pair_history.items()}}, info
 
-    key = {**{k: sv[k] for k in _PLUG_KEYS}, "seed": seed, "dtype": dtype, "version": 1,
-           "params": {k: v for k, v in params.to_dict().items() if k not in _WET_FIELDS}}
     a, info = cached("drop-plug", key, compute, cache)
+    if partial is not None and os.path.exists(partial):
+        os.remove(partial)  # the entry holds the settled plug now
     return _plug(a["position"], a["radius"], a["pair_i"], a["pair_j"],
                  {k[5:]: v for k, v in a.items() if k.startswith("hist_")}, info)
 
