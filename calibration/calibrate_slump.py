@@ -332,10 +332,7 @@ def main(argv=None):
     # The grid's first point is its own start; "start" and "iterate" fits start at --init.
     model, sv = slump.slump_model(seeds, a.scale, a.precision, names=names, fixed=fixed, prepare=a.prepare,
                                   start=init_d, cache=cache, angle=a.angle, settle_s=a.settle_ms * 1e-3,
-                                  progress=False, **laws)
-    for m in getattr(model, "model", None), model:
-        if m is not None and hasattr(m, "progress"):
-            m.progress = True
+                                  progress=False, member_progress=True, **laws)
     prep = model.prepared
     prep_s = time.perf_counter() - clock
     target, sigma = targets(sv)

@@ -178,14 +178,15 @@ PREPARE_MODES = ("iterate", "start", "defaults")
 def slump_model(seeds=(0, 1, 2, 3), scale: str = "mid", dtype: str = "float64", names=("fricr", "fricd"),
                 fixed: dict | None = None, prepare: str = "iterate", start: dict | None = None,
                 cache: str | None = None, angle: str = "base", settle_s: float = CALIBRATION_SETTLE_S,
-                progress: bool = False, **overrides):
+                progress: bool = False, member_progress: bool | None = None, **overrides):
     """The slump calibration model at a calibration scale (`CALIBRATION_SCALES` or the slump's
     "small"), its columns prepared as `prepare` says (`PREPARE_MODES`): a `SlumpEnsemble`
     ("start", "defaults") or a `calibrate.PreparedAtIterate` of them ("iterate"). names: the
     fitted coefficients; fixed: other Params values of every lift (and of the preparation unless
     prepare = "defaults"); start: the fit's start {name: value} (needed by "start" and "iterate").
-    `overrides`: slump fields of the preparation and every lift (e.g. laws). Returns (model,
-    scenario values of the prepared columns' scale)."""
+    `overrides`: slump fields of the preparation and every lift (e.g. laws). progress: the
+    filling's progress lines; member_progress: one line per member run (default = progress).
+    Returns (model, scenario values of the prepared columns' scale)."""
     from ..calibrate import PreparedAtIterate
 
     if prepare not in PREPARE_MODES:
@@ -201,7 +202,8 @@ def slump_model(seeds=(0, 1, 2, 3), scale: str = "mid", dtype: str = "float64", 
         physics = {} if point is None else {**fixed, **point}
         prep = prepare_columns(seeds=seeds, scale=base_scale, dtype=dtype, progress=progress, settle_s=settle_s,
                                **{**base, **overrides, **physics})
-        return SlumpEnsemble(prep, names=names, fixed=fixed, progress=progress, cache=cache, angle=angle)
+        return SlumpEnsemble(prep, names=names, fixed=fixed, progress=progress if member_progress is None
+                             else member_progress, cache=cache, angle=angle)
 
     if prepare == "iterate":
         model = PreparedAtIterate(make, names, initial=start)
