@@ -94,7 +94,8 @@ def build_parser() -> argparse.ArgumentParser:
                          formatter_class=argparse.RawDescriptionHelpFormatter, epilog=epilog)
     cal.add_argument("scenario", choices=["slump"])
     cal.add_argument("--scale", choices=["mid", "reduced", "full", "small"], default="mid",
-                     help="mid: the paper's tube with grains x 2 and E 70 MPa (calibration/README.md); reduced: "
+                     help="mid: the paper's tube with grains x 2 and E 70 MPa (calibration/README.md; at high friction "
+                          "its piles do not predict the paper's grains, 'Where the columns are filled'); reduced: "
                           "tube and fill halved as well; full: the paper's grain sizes with E 70 MPa (about 28,000 "
                           "grains per column; a member run takes tens of minutes on a CPU core); small: the slump "
                           "scenario's small scale")

@@ -26,7 +26,8 @@ from .slump import _start_lift, build, measure_hard, t_clear
 # The mid scale (calibration/README.md): the paper's tube and fill (the slump's "full" scale), grains
 # twice the paper's diameters (about 3,400 per column), E = 70 MPa (dt 32x longer; resting overlaps
 # < 0.5 % of a radius), lift at 0.1 m/s. At this scale the pile's H and angle predict the paper's
-# grain sizes (docs/results.md, slump test).
+# grain sizes at the paper's coefficients, not at high friction once both scales fill their tubes
+# with the trial coefficients (calibration/README.md, "Where the columns are filled").
 MID_SCALE = {"size_scale": 2.0, "youngs_modulus": 70e6, "lift_speed": 0.1}
 # The reduced scale of the first study: tube and fill halved as well (about 380 grains per column).
 REDUCED_SCALE = {"tube_diameter": 7.0e-3, "fill_height": 4.0e-3, "size_scale": 2.0, "lift_speed": 0.1,
