@@ -254,7 +254,7 @@ def main(argv=None):
                     help="where the columns are filled and settled (slump_calibration.PREPARE_MODES): at every "
                          "iterate (default: the loss is read on columns packed by grains of the trial coefficients, "
                          "--fix values included), once at --init, or once at the default coefficients (the stored "
-                         "fits made before this option: the reproducing commands name it)")
+                         "mid- and reduced-scale fits: their reproducing commands name it)")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                     help="a slump scenario field for the preparation and every lift, e.g. rolling_wall=same "
                          "(repeatable; the stored fits name the paper-text wall reading: rolling_wall=same, "
