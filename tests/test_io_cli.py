@@ -94,7 +94,8 @@ def test_cli_calibrate_rejects_bad_init(tmp_path, capsys):
 
 def test_cli_calibrate_runs_end_to_end_and_replays_on_a_second_call(tmp_path):
     """`jaxdem calibrate slump` at a tiny size: one Gauss-Newton iteration on the base angle with
-    the seed-noise weights; the same command again replays every member run from the cache."""
+    the seed-noise weights, columns filled at the iterate; the same command
+    again replays every member run from the cache."""
     import json
 
     from jaxdem.cli import main
@@ -110,6 +111,10 @@ def test_cli_calibrate_runs_end_to_end_and_replays_on_a_second_call(tmp_path):
     assert s["direction"] == "gauss_newton" and s["gradient_method"] == "crn_fd"
     assert s["scale"]["settle_after_clear_s"] == pytest.approx(0.004)
     assert len(s["loss_history"]) == 1 and set(s["fitted"]) == {"fricr", "fricd"}
+    # Columns filled at the iterate (the default, --prepare iterate); with one iteration the
+    # fitted point ("last") is the start, whose columns are not filled again.
+    assert s["prepared_at"] == "iterate"
+    assert [p["at"] for p in s["preparations"]] == [s["initial"]]
     assert 0.005 < s["fitted"]["fricr"] < 1.0 and 0.01 < s["fitted"]["fricd"] < 1.5
     files = sorted(p.name for p in (out / "evaluations").iterdir())
     # 2 seeds x (noise point + 4 finite-difference points + the fitted point)
