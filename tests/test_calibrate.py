@@ -506,11 +506,11 @@ def test_hard_measures_report_the_kinetic_energy_and_rest(tiny):
     st = tiny.member(0)
     st = st.replace(velocity=st.velocity.at[0].set(jnp.array([0.01, 0.0, -0.02])))
     n = int(np.asarray(st.active).sum())
-    h = slump.measure_hard(st, tiny.sv, density=float(tiny.params.density))
+    h = slump.measure_hard(st, tiny.sv, params=tiny.params)
     ke = float(simulate.translational_kinetic_energy(st.replace(velocity=jnp.where(st.active[:, None], st.velocity, 0.0)),
                                                      tiny.params)) / n
     assert h["translational_ke_per_grain_J"] == pytest.approx(ke, rel=1e-9) and ke > 0
     assert h["at_rest"] == (ke < tiny.sv["rest_ke_per_grain"])
-    still = slump.measure_hard(st.replace(velocity=jnp.zeros_like(st.velocity)), tiny.sv, density=2650.0)
+    still = slump.measure_hard(st.replace(velocity=jnp.zeros_like(st.velocity)), tiny.sv, params=tiny.params)
     assert still["at_rest"] and still["translational_ke_per_grain_J"] == 0.0
     assert "at_rest" not in slump.measure_hard(st, tiny.sv)

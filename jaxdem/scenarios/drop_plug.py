@@ -6,7 +6,6 @@ run in.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import time
@@ -72,16 +71,15 @@ def prepare_plug(sv, params, dtype="float32", seed=0, progress=True, cache=True,
         p = resolve_params(params, r)
         steps = int(math.ceil(sv["prep_time"] / float(p.dt))) if sv["prep_time"] > 0 else 0
         done = 0
-        if partial is not None and os.path.exists(partial):
+        if partial is not None and os.path.exists(partial):  # named by the key's hash, like the entry
             saved, meta = checkpoint.load(partial)
-            if meta.get("key") == json.loads(json.dumps(key, default=str)):
-                state, config = checkpoint.restore_state(state, saved[0], config)
-                done = int(meta["steps_done"])
+            state, config = checkpoint.restore_state(state, saved[0], config)
+            done = int(meta["steps_done"])
         t0 = time.perf_counter()
 
         def keep(s):
             os.makedirs(os.path.dirname(partial), exist_ok=True)
-            checkpoint.save(partial, [s], {"key": key, "steps_done": int(s.step)})
+            checkpoint.save(partial, [s], {"steps_done": int(s.step)})
 
         if steps > done:
             state, config, _ = run(state, p, config, steps - done, chunk=5000, progress=progress,

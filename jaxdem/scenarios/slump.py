@@ -272,18 +272,17 @@ def pile_history(trajectory_path: str, tail_s: float = 0.02) -> dict:
             "kinetic_energy_J": np.asarray(tr["kinetic_energy"], float).tolist(), "footprint_growth_mm_per_s": growth}
 
 
-def measure_hard(state, sv, density: float | None = None) -> dict:
+def measure_hard(state, sv, params=None) -> dict:
     """H [mm], flank angle [deg] and window [mm], base and profile exponent (host; calibration).
-    With the grain `density` [kg/m^3] also the mean translational kinetic energy per active grain
-    [J] and `at_rest`: whether it is below the scenario's `rest_ke_per_grain`."""
+    With the run's `params` also the mean translational kinetic energy per active grain [J]
+    (`simulate.translational_kinetic_energy`) and `at_rest`: whether it is below the scenario's
+    `rest_ke_per_grain`."""
     o = observe(state, sv)
     out = {k: o[k] for k in ("pile_height_mm", "angle_of_repose_deg", "flank_window_mm", "footprint_radius_mm",
                              "base_angle_deg", "profile_exponent")}
-    if density is not None:
-        act = np.asarray(state.active, bool)
-        v, r = np.asarray(state.velocity, float)[act], np.asarray(state.radius, float)[act]
-        m = density * 4.0 / 3.0 * np.pi * r**3
-        ke = float(0.5 * np.sum(m * np.sum(v * v, axis=1)) / max(1, act.sum()))
+    if params is not None:
+        n = max(1, int(np.asarray(state.active).sum()))
+        ke = float(translational_kinetic_energy(state, params)) / n
         out.update(translational_ke_per_grain_J=ke, at_rest=bool(ke < sv["rest_ke_per_grain"]))
     return out
 

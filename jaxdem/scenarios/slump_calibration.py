@@ -164,7 +164,7 @@ class SlumpEnsemble(Ensemble):
         sv = FrozenDict(prepared.sv)
         self.angle = angle
         super().__init__(prepared, functools.partial(measure_soft, sv=sv, angle=angle), names, fixed,
-                         hard=functools.partial(measure_hard, sv=sv, density=float(prepared.params.density)),
+                         hard=functools.partial(measure_hard, sv=sv, params=prepared.params),
                          progress=progress, cache=cache,
                          observe_key=None if angle == "flank" else f"angle={angle}")
 
